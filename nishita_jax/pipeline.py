@@ -1,0 +1,407 @@
+"""The paper's procedure (§2, steps 1-8) from a scene to numbers and pictures.
+
+The work splits in two, and the split is the point of the design:
+
+* `prepare` does everything that depends on geometry alone, in NumPy, once:
+  the mesh (§3.4), direct illuminance per light at the mesh points and at the
+  sensors with umbrae and penumbrae (Appendix), the binary shadow functions
+  v_ij (§3.2), the form factors (eq. 7, with an exact near field), and the
+  weights that carry mesh values to sensors and grid points (eqs. 11-13, or a
+  gather with visibility for points off the meshed faces).
+* `illuminance_model` is a pure JAX function of the reflectances (one per
+  material) and of a scale per light, built on those arrays: E0 = scale ·
+  direct, the bounce series or linear solve (eqs. 8-9), and the sensor values.
+  It is what `solve`, `fit` and `solve_batch` all call; changing reflectances
+  recomputes nothing geometric and, once compiled, traces nothing again.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any, Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._tolerance import TOL
+from ._types import Array, Float, Int, NDArray
+from .scene import Scene
+
+__all__ = ["Targets", "Prepared", "Result", "scene_targets", "prepare", "illuminance_model", "evaluate", "solve_scene", "render_scene", "method_for"]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Targets:
+    """Sensors then grid points (grid by grid, i along u fastest): the rows of the CSV."""
+
+    names: tuple[str, ...]
+    points: Float[NDArray, "T 3"]
+    normals: Float[NDArray, "T 3"]
+    n_sensors: int
+    grid_slices: tuple[tuple[str, slice], ...]
+
+
+def scene_targets(scene: Scene) -> Targets:
+    names = [s.name for s in scene.sensors]
+    pts = [s.position for s in scene.sensors]
+    nrm = [s.normal for s in scene.sensors]
+    slices = []
+    start = len(names)
+    for g in scene.grids:
+        p = g.points()
+        for i, j in g.indices():
+            names.append(f"{g.name}[{i},{j}]")
+        pts.extend(p)
+        nrm.extend(np.broadcast_to(g.normal, p.shape))
+        slices.append((g.name, slice(start, start + len(p))))
+        start += len(p)
+    return Targets(
+        names=tuple(names),
+        points=np.asarray(pts, dtype=np.float64).reshape(-1, 3),
+        normals=np.asarray(nrm, dtype=np.float64).reshape(-1, 3),
+        n_sensors=len(scene.sensors),
+        grid_slices=tuple(slices),
+    )
+
+
+class ModelArrays(eqx.Module):
+    """Geometry-only arrays the JAX model reads (passed as arguments, never closed over)."""
+
+    direct_mesh: Float[Array, "L n"]
+    point_material: Int[Array, " n"]
+    direct_targets: Float[Array, "L T"]
+    bilinear_index: Int[Array, "T 4"]
+    bilinear_weight: Float[Array, "T 4"]
+    gather_rows: Float[Array, "Tg n"]
+    gather_targets: Int[Array, " Tg"]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Prepared:
+    scene: Scene
+    mesh: Any
+    targets: Targets
+    arrays: ModelArrays
+    operator: Any
+    operator_unshadowed: Any | None
+    material_names: tuple[str, ...]
+    light_names: tuple[str, ...]
+    seconds: dict
+    stats: dict
+
+    def reflectance_vector(self, reflectance: dict[str, float] | None = None) -> Float[NDArray, " M"]:
+        mats = {**self.scene.materials, **(reflectance or {})}
+        return np.array([mats[m] for m in self.material_names], dtype=np.float64)
+
+
+def _owner_of_points(scene: Scene, surface_index: NDArray) -> NDArray:
+    """Solid index (into scene.solids) of the surface a point lies on, -1 for the room."""
+    offset = 1 if scene.room is not None else 0
+    return np.where(surface_index >= offset, surface_index - offset, -1)
+
+
+def _targets_on_faces(scene: Scene, mesh, targets: Targets) -> tuple[NDArray, NDArray]:
+    """(mesh face index or -1, owner solid or -1) of each target: a target lies on a
+    face when it is on the face's plane, inside its polygon and its normal looks the
+    same way as the face's receiving side."""
+    T = len(targets.points)
+    face = -np.ones(T, dtype=np.int64)
+    owner = -np.ones(T, dtype=np.int64)
+    tol = 1e3 * TOL.on_surface * scene.length_scale
+    offset = 1 if scene.room is not None else 0
+    for s_idx, surface in enumerate(scene.surfaces):
+        poly = surface.polyhedron
+        sign = -1.0 if surface.is_room else 1.0
+        for k in range(len(poly.faces)):
+            n = sign * poly.planes[k, :3]
+            dist = (targets.points - poly.vertices[poly.faces[k][0]]) @ n
+            cand = (np.abs(dist) <= tol) & (targets.normals @ n > 0.999)
+            if not cand.any():
+                continue
+            polygon = poly.face_polygon(k)
+            edges = np.roll(polygon, -1, axis=0) - polygon
+            inward = np.cross(poly.planes[k, :3], edges)  # for the outward normal, CCW: inward
+            inward /= np.linalg.norm(inward, axis=1, keepdims=True)
+            depth = np.einsum("ek,tek->te", inward, targets.points[:, None, :] - polygon[None])
+            inside = cand & np.all(depth >= -tol, axis=1)
+            if not inside.any():
+                continue
+            if s_idx >= offset:
+                owner[inside] = s_idx - offset
+            gf = _global_face(scene, s_idx, k)
+            from .mesh import mesh_face_of
+
+            mf = int(mesh_face_of(mesh, np.array([gf]))[0])
+            if mf >= 0:
+                face[inside] = mf
+    return face, owner
+
+
+def _global_face(scene: Scene, surface: int, face: int) -> int:
+    from .mesh import face_offsets
+
+    return int(face_offsets(scene)[surface] + face)
+
+
+def method_for(scene: Scene):
+    from .solve import LinearSolve, Series
+
+    s = scene.solve
+    if s.method == "solve":
+        return LinearSolve()
+    return Series(bounces=None if s.bounces == "auto" else int(s.bounces), rtol=s.tol)
+
+
+def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bool = False, dtype=None) -> Prepared:
+    """All the geometry-only work for `scene` (see the module docstring)."""
+    from .formfactor import gather_matrix, make_operator
+    from .mesh import build_mesh, interpolation_weights
+    from .shadows import direct_illuminance
+    from .visibility import Occluders, PackedVisibility, visibility_matrix, visibility_to_points
+
+    seconds: dict[str, float] = {}
+    stats: dict[str, Any] = {}
+    clock = time.perf_counter()
+
+    def lap(name: str) -> None:
+        nonlocal clock
+        now = time.perf_counter()
+        seconds[name] = seconds.get(name, 0.0) + now - clock
+        clock = now
+
+    scale = scene.length_scale
+    mesh = build_mesh(scene, width if width is not None else scene.mesh.width)
+    stats["mesh"] = dict(mesh.stats)
+    lap("mesh")
+
+    occluder_polys = [s.polyhedron for s in scene.solids]
+    shadows = scene.solve.shadows
+    mesh_owner = _owner_of_points(scene, mesh.surface)
+    direct_mesh = direct_illuminance(mesh.points, mesh.normals, scene.lights, occluder_polys, owner=mesh_owner,
+                                     length_scale=scale, shadows=shadows)
+    targets = scene_targets(scene)
+    target_face, target_owner = _targets_on_faces(scene, mesh, targets)
+    direct_targets = direct_illuminance(targets.points, targets.normals, scene.lights, occluder_polys, owner=target_owner,
+                                        length_scale=scale, shadows=shadows)
+    stats["direct"] = {"mesh": getattr(direct_mesh, "stats", {}), "targets": getattr(direct_targets, "stats", {})}
+    lap("direct")
+
+    occluders = Occluders(occluder_polys)
+    if shadows:
+        vis = visibility_matrix(occluders, mesh.points, mesh.normals, length_scale=scale)
+    else:
+        vis = PackedVisibility.all_ones(mesh.n) if hasattr(PackedVisibility, "all_ones") else visibility_matrix(
+            Occluders([]), mesh.points, mesh.normals, length_scale=scale)
+    stats["visibility"] = getattr(vis, "stats", {})
+    lap("visibility")
+
+    operator = make_operator(mesh, vis, dtype=dtype)
+    operator_unshadowed = None
+    if unshadowed_operator:
+        free = visibility_matrix(Occluders([]), mesh.points, mesh.normals, length_scale=scale)
+        operator_unshadowed = make_operator(mesh, free, dtype=dtype)
+    stats["form_factors"] = getattr(operator, "stats", {})
+    lap("form_factors")
+
+    T = len(targets.points)
+    idx = np.zeros((T, 4), dtype=np.int64)
+    w = np.zeros((T, 4))
+    on_face = target_face >= 0
+    if on_face.any():
+        i_on, w_on = interpolation_weights(mesh, target_face[on_face], targets.points[on_face])
+        idx[on_face] = i_on
+        w[on_face] = w_on
+    gather_targets = np.nonzero(~on_face)[0]
+    if len(gather_targets) and mesh.n:
+        if shadows:
+            visible = visibility_to_points(occluders, targets.points[gather_targets], mesh.points, mesh.normals, length_scale=scale)
+        else:
+            visible = np.ones((len(gather_targets), mesh.n), dtype=bool)
+        rows = gather_matrix(targets.points[gather_targets], targets.normals[gather_targets], mesh, visible)
+    else:
+        rows = np.zeros((len(gather_targets), mesh.n))
+    stats["targets"] = {"on_meshed_faces": int(on_face.sum()), "gathered": int(len(gather_targets))}
+    lap("sensors")
+
+    material_names = tuple(mesh.material_names)
+    ftype = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
+    arrays = ModelArrays(
+        direct_mesh=jnp.asarray(np.asarray(direct_mesh.per_light).reshape(len(scene.lights), mesh.n), dtype=ftype),
+        point_material=jnp.asarray(mesh.material, dtype=jnp.int32),
+        direct_targets=jnp.asarray(np.asarray(direct_targets.per_light).reshape(len(scene.lights), T), dtype=ftype),
+        bilinear_index=jnp.asarray(idx, dtype=jnp.int32),
+        bilinear_weight=jnp.asarray(w, dtype=ftype),
+        gather_rows=jnp.asarray(rows, dtype=ftype),
+        gather_targets=jnp.asarray(gather_targets, dtype=jnp.int32),
+    )
+    light_names = tuple(f"light[{k}]" for k in range(len(scene.lights)))
+    return Prepared(scene, mesh, targets, arrays, operator, operator_unshadowed, material_names, light_names, seconds, stats)
+
+
+def illuminance_model(arrays: ModelArrays, operator, rho_materials: Float[Array, " M"], light_scale: Float[Array, " L"], method):
+    """Pure JAX: (E at mesh points, E0 at mesh points, direct, indirect at targets, solution).
+
+    Everything geometric comes in through `arrays` and `operator`; only the
+    reflectances and the light scales are variables.
+    """
+    from .solve import solve_interreflection
+
+    rho = rho_materials[arrays.point_material]
+    e0 = light_scale @ arrays.direct_mesh
+    sol = solve_interreflection(operator, rho, e0, method=method, throw=False)
+    indirect_mesh = sol.total - e0
+    direct_t = light_scale @ arrays.direct_targets
+    if arrays.bilinear_index.shape[1] and indirect_mesh.shape[0]:
+        ind_t = jnp.sum(arrays.bilinear_weight * indirect_mesh[arrays.bilinear_index], axis=1)
+    else:
+        ind_t = jnp.zeros_like(direct_t)
+    if arrays.gather_rows.shape[0]:
+        ind_t = ind_t.at[arrays.gather_targets].set(arrays.gather_rows @ (rho * sol.total))
+    return sol.total, e0, direct_t, ind_t, sol
+
+
+_model_jit = eqx.filter_jit(illuminance_model)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Result:
+    scene: Scene
+    prepared: Prepared
+    mesh_total: NDArray
+    mesh_direct: NDArray
+    target_direct: NDArray
+    target_indirect: NDArray
+    bounces: int
+    method: str
+    result_code: str
+    seconds: dict
+
+    @property
+    def mesh_points(self) -> int:
+        return int(self.prepared.mesh.n)
+
+    @property
+    def mesh_indirect(self) -> NDArray:
+        return self.mesh_total - self.mesh_direct
+
+    @property
+    def operator_kind(self) -> str:
+        return str(getattr(self.prepared.operator, "kind", type(self.prepared.operator).__name__))
+
+    @property
+    def target_total(self) -> NDArray:
+        return self.target_direct + self.target_indirect
+
+    @property
+    def sensor_names(self) -> tuple[str, ...]:
+        return self.prepared.targets.names[: self.prepared.targets.n_sensors]
+
+    @property
+    def sensor_direct(self) -> NDArray:
+        return self.target_direct[: self.prepared.targets.n_sensors]
+
+    @property
+    def sensor_indirect(self) -> NDArray:
+        return self.target_indirect[: self.prepared.targets.n_sensors]
+
+    @property
+    def sensor_total(self) -> NDArray:
+        return self.target_total[: self.prepared.targets.n_sensors]
+
+    def rows(self):
+        t = self.prepared.targets
+        for k, name in enumerate(t.names):
+            yield name, t.points[k], t.normals[k], self.target_direct[k], self.target_indirect[k], self.target_total[k]
+
+    def grid_stats(self) -> list[dict]:
+        out = []
+        for name, sl in self.prepared.targets.grid_slices:
+            e = self.target_total[sl]
+            mean = float(e.mean())
+            out.append({"name": name, "min": float(e.min()), "mean": mean, "max": float(e.max()),
+                        "uniformity": float(e.min() / mean) if mean > 0 else 0.0})
+        return out
+
+    def summary(self) -> dict:
+        return {
+            "scene": self.scene.name,
+            "mesh_points": self.mesh_points,
+            "mesh_width": float(self.prepared.mesh.width),
+            "bounces": int(self.bounces),
+            "method": self.method,
+            "result": self.result_code,
+            "form_factors": self.operator_kind,
+            "seconds": {**self.seconds, "total": float(sum(self.seconds.values()))},
+            "grids": self.grid_stats(),
+            "sensors": [
+                {"name": n, "direct": float(d), "indirect": float(i), "total": float(d + i)}
+                for n, d, i in zip(self.sensor_names, self.sensor_direct, self.sensor_indirect)
+            ],
+            "skipped": _plain(self.prepared.stats),
+        }
+
+
+def _plain(x):
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (np.floating, float)):
+        return float(x)
+    if isinstance(x, np.ndarray):
+        return _plain(x.tolist())
+    if isinstance(x, (int, str, bool)) or x is None:
+        return x
+    return str(x)
+
+
+def evaluate(prepared: Prepared, reflectance: dict[str, float] | None = None, light_scale: Sequence[float] | None = None,
+             method=None) -> Result:
+    scene = prepared.scene
+    method = method if method is not None else method_for(scene)
+    t0 = time.perf_counter()
+    rho = jnp.asarray(prepared.reflectance_vector(reflectance))
+    scale = jnp.ones(len(scene.lights)) if light_scale is None else jnp.asarray(light_scale, dtype=rho.dtype)
+    total, e0, d_t, i_t, sol = _model_jit(prepared.arrays, prepared.operator, rho, scale, method)
+    total, e0, d_t, i_t = (np.asarray(jax.block_until_ready(a), dtype=np.float64) for a in (total, e0, d_t, i_t))
+    seconds = dict(prepared.seconds)
+    seconds["bounces"] = time.perf_counter() - t0
+    code = _result_name(sol)
+    for arr in (total, d_t, i_t):
+        if not np.all(np.isfinite(arr)):
+            raise FloatingPointError(f"the interreflection did not give finite values ({code})")
+    return Result(scene, prepared, total, e0, d_t, i_t, int(np.asarray(sol.bounces_used)), type(method).__name__, code, seconds)
+
+
+def _result_name(sol) -> str:
+    from . import solve as _solve
+
+    name_of = getattr(_solve, "result_name", None)
+    if name_of is not None:
+        return str(name_of(sol.result))
+    return str(np.asarray(sol.result))
+
+
+def solve_scene(scene: Scene, **kwargs) -> Result:
+    return evaluate(prepare(scene, **kwargs))
+
+
+def render_scene(scene: Scene, *, view: str = "luminance", samples: int | None = None):
+    from .render import render
+
+    if scene.camera is None:
+        from .scene import SceneError
+
+        raise SceneError("camera: missing (render needs a [camera] table)")
+    prepared = prepare(scene, unshadowed_operator=(view == "panels"))
+    result = evaluate(prepared)
+    unshadowed = None
+    if view == "panels":
+        alt = dataclasses.replace(prepared, operator=prepared.operator_unshadowed)
+        unshadowed = evaluate(alt).mesh_indirect
+    return render(scene, prepared.mesh, result.mesh_indirect, view=view, samples=samples, indirect_unshadowed=unshadowed)

@@ -1,0 +1,134 @@
+"""What the commands print and write: readable summaries, the CSV and the JSON.
+
+Numbers in files are written with `repr` of a Python float, the shortest
+string that reads back as the same float; summaries round for the eye only.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from typing import IO, Any
+
+import numpy as np
+
+__all__ = ["describe_scene", "solve_summary", "write_solve_csv", "write_solve_json", "fit_summary", "write_fit_json", "finite"]
+
+CSV_HEADER = ["name", "x", "y", "z", "nx", "ny", "nz", "direct", "indirect", "total"]
+
+
+def finite(x: Any) -> Any:
+    """Refuse to let a NaN or Inf reach an output file."""
+    if isinstance(x, dict):
+        return {k: finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [finite(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return finite(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        if not math.isfinite(float(x)):
+            raise FloatingPointError("a non-finite number was about to be written; this is a bug, please report it")
+        return float(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def _num(x: float) -> str:
+    x = float(x)
+    if not math.isfinite(x):
+        raise FloatingPointError("a non-finite number was about to be written; this is a bug, please report it")
+    return repr(x)
+
+
+def describe_scene(scene, mesh, *, seconds: float) -> str:
+    lines = [f"scene: {scene.name or '(unnamed)'}" + (f"  [{scene.source_path}]" if scene.source_path else "")]
+    lo, hi = scene.bounds()
+    lines.append(f"extent: {hi[0] - lo[0]:.3g} x {hi[1] - lo[1]:.3g} x {hi[2] - lo[2]:.3g} m")
+    if scene.materials:
+        lines.append("materials: " + ", ".join(f"{k} {v:g}" for k, v in sorted(scene.materials.items())))
+    for s in scene.surfaces:
+        kind = "room" if s.is_room else "solid"
+        lines.append(f"  {kind} {s.name}: {len(s.polyhedron.faces)} faces, volume {s.polyhedron.volume():.4g} m³")
+    lines.append(f"patches: {len(scene.patches)}")
+    for k, light in enumerate(scene.lights):
+        lines.append(f"  light[{k}] {type(light).__name__}: flux {light.flux():.5g} lm")
+    lines.append(f"sensors: {len(scene.sensors)}; grids: " + (", ".join(f"{g.name} {g.nu}x{g.nv}" for g in scene.grids) or "none"))
+    n = mesh.n
+    lines.append(f"mesh: width {mesh.width:.4g} m, {len(mesh.faces)} faces meshed, {n} points (built in {seconds:.3f} s)")
+    counts = np.bincount(mesh.face, minlength=len(mesh.faces)) if n else np.zeros(len(mesh.faces), int)
+    names = [s.name for s in scene.surfaces]
+    for k, fg in enumerate(mesh.faces):
+        lines.append(f"  {names[fg.surface]} face {fg.face} ({fg.material}): {fg.nu}x{fg.nv} cells, {counts[k]} points")
+    for key, value in mesh.stats.items():
+        lines.append(f"  skipped: {key}: {value}")
+    vis = n * ((n + 7) // 8)
+    dense = 8 * n * n
+    lines.append(f"memory: visibility bits {_bytes(vis)}; dense form factors {_bytes(dense)} (float64), else tiled")
+    return "\n".join(lines)
+
+
+def _bytes(b: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if b < 1024 or unit == "GiB":
+            return f"{b:.3g} {unit}"
+        b /= 1024.0
+    return f"{b:.3g} GiB"
+
+
+def solve_summary(result) -> str:
+    lines = [f"scene: {result.scene.name or '(unnamed)'}"]
+    lines.append(
+        f"mesh points: {result.mesh_points}; bounces: {result.bounces} ({result.method}); "
+        f"form factors: {result.operator_kind}"
+    )
+    lines.append("seconds: " + ", ".join(f"{k} {v:.3f}" for k, v in result.seconds.items()))
+    if result.sensor_names:
+        width = max(len(n) for n in result.sensor_names)
+        lines.append(f"{'sensor':<{width}}  {'direct':>10} {'indirect':>10} {'total':>10}  lux")
+        for k, name in enumerate(result.sensor_names):
+            lines.append(
+                f"{name:<{width}}  {result.sensor_direct[k]:10.1f} {result.sensor_indirect[k]:10.1f} {result.sensor_total[k]:10.1f}"
+            )
+    for g in result.grid_stats():
+        lines.append(
+            f"grid {g['name']}: min {g['min']:.1f}, mean {g['mean']:.1f}, max {g['max']:.1f} lux, uniformity {g['uniformity']:.3f}"
+        )
+    return "\n".join(lines)
+
+
+def write_solve_csv(result, fh: IO[str]) -> None:
+    writer = csv.writer(fh, lineterminator="\n")
+    writer.writerow(CSV_HEADER)
+    for name, p, n, d, i, t in result.rows():
+        writer.writerow([name, *map(_num, p), *map(_num, n), _num(d), _num(i), _num(t)])
+
+
+def write_solve_json(result, fh: IO[str]) -> None:
+    json.dump(finite(result.summary()), fh, indent=2, allow_nan=False)
+    fh.write("\n")
+
+
+def fit_summary(result) -> str:
+    lines = [f"fit: {result.message}"]
+    lines.append(f"{'material':<16} {'start':>8} {'fitted':>8} {'std err':>8}")
+    for name in result.reflectance:
+        lines.append(
+            f"{name:<16} {result.start[name]:8.4f} {result.reflectance[name]:8.4f} {result.std_error[name]:8.4f}"
+        )
+    for name, value in result.light_scale.items():
+        lines.append(f"{'scale ' + name:<16} {1.0:8.4f} {value:8.4f} {result.std_error.get('scale ' + name, float('nan')):8.4f}")
+    lines.append(f"rms residual: {result.rms_residual:.3f} lux over {len(result.residuals)} sensors")
+    width = max([len(n) for n in result.residuals] + [6])
+    for name, r in result.residuals.items():
+        lines.append(f"  {name:<{width}} {r:+9.2f} lux")
+    for w in result.warnings:
+        lines.append(f"warning: {w}")
+    lines.append("seconds: " + ", ".join(f"{k} {v:.3f}" for k, v in result.seconds.items()))
+    return "\n".join(lines)
+
+
+def write_fit_json(result, fh: IO[str]) -> None:
+    json.dump(finite(result.summary()), fh, indent=2, allow_nan=False)
+    fh.write("\n")
