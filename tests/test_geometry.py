@@ -1,0 +1,114 @@
+"""Convex polyhedra and polygons."""
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from nishita_jax.geometry import (
+    ConvexPolyhedron,
+    GeometryError,
+    box_polyhedron,
+    clip_polygon,
+    hull_polyhedron,
+    points_inside,
+    polygon_area,
+    polygon_is_convex,
+    polygon_normal,
+    segments_blocked,
+)
+
+
+def random_rotation(rng):
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q = q * np.sign(np.diag(r))
+    if np.linalg.det(q) < 0:
+        q[:, 0] = -q[:, 0]
+    return q
+
+
+def check_polyhedron(p: ConvexPolyhedron):
+    c = p.centroid
+    # outward normals: the centroid is inside every face plane
+    assert np.all(p.planes[:, :3] @ c + p.planes[:, 3] < 0)
+    # every vertex of a face lies on its plane, and faces run CCW seen from outside
+    for k, f in enumerate(p.faces):
+        v = p.vertices[f]
+        assert np.allclose(v @ p.planes[k, :3] + p.planes[k, 3], 0, atol=1e-9 * np.ptp(p.vertices).max())
+        assert polygon_normal(v) @ p.planes[k, :3] > 0.999999
+    # Euler: V - E + F = 2
+    assert len(p.vertices) - len(p.edges) + len(p.faces) == 2
+
+
+def test_box():
+    b = box_polyhedron([0, 0, 0], [1, 2, 3])
+    check_polyhedron(b)
+    assert b.volume() == pytest.approx(6.0)
+    assert b.face_areas().sum() == pytest.approx(22.0)
+    assert np.allclose(b.normals, [[-1, 0, 0], [1, 0, 0], [0, -1, 0], [0, 1, 0], [0, 0, -1], [0, 0, 1]])
+
+
+def test_degenerate_box_refused():
+    with pytest.raises(GeometryError):
+        box_polyhedron([0, 0, 0], [1, 0, 1])
+
+
+def test_hull_merges_coplanar_triangles(rng):
+    b = box_polyhedron([0, 0, 0], [1, 2, 3])
+    extra = np.array([[0.5, 1.0, 0.0], [0.5, 0.0, 1.5], [1.0, 1.0, 1.0]])  # points on faces
+    h = hull_polyhedron(np.concatenate([b.vertices, extra, b.vertices.mean(axis=0, keepdims=True)]))
+    check_polyhedron(h)
+    assert len(h.faces) == 6 and len(h.vertices) == 8
+    assert h.volume() == pytest.approx(6.0)
+
+
+@given(st.integers(min_value=0, max_value=10_000))
+def test_random_hulls_are_consistent(seed):
+    rng = np.random.default_rng(seed)
+    pts = rng.normal(size=(rng.integers(4, 40), 3)) * rng.uniform(1e-3, 1e3)
+    h = hull_polyhedron(pts)
+    check_polyhedron(h)
+    from scipy.spatial import ConvexHull
+
+    assert h.volume() == pytest.approx(ConvexHull(pts).volume, rel=1e-9)
+    # rigid motion and scaling move the hull with the points
+    R, t, s = random_rotation(rng), rng.normal(size=3), 7.5
+    moved = hull_polyhedron(s * pts @ R.T + t)
+    assert moved.volume() == pytest.approx(s**3 * h.volume(), rel=1e-9)
+
+
+def test_flat_points_refused():
+    with pytest.raises(GeometryError):
+        hull_polyhedron(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], float))
+    with pytest.raises(GeometryError):
+        hull_polyhedron(np.zeros((5, 3)))
+
+
+def test_polygon_utilities():
+    sq = np.array([[0, 0, 0], [2, 0, 0], [2, 1, 0], [0, 1, 0]], float)
+    assert polygon_area(sq) == pytest.approx(2.0)
+    assert np.allclose(polygon_normal(sq), [0, 0, 1])
+    assert np.allclose(polygon_normal(sq[::-1]), [0, 0, -1])
+    assert polygon_is_convex(sq)
+    dart = np.array([[0, 0, 0], [2, 0, 0], [1, 0.2, 0], [1, 1, 0]], float)
+    assert not polygon_is_convex(dart)
+    half = clip_polygon(sq, np.array([1.0, 0, 0, -1.0]))  # keep x <= 1
+    assert polygon_area(half) == pytest.approx(1.0)
+    assert clip_polygon(sq, np.array([1.0, 0, 0, 5.0])) is None
+
+
+def test_inside_and_segments():
+    b = box_polyhedron([0, 0, 0], [1, 1, 1])
+    assert list(points_inside(np.array([[0.5, 0.5, 0.5], [1.5, 0.5, 0.5], [1.0, 0.5, 0.5]]), b.planes)) == [True, False, False]
+    starts = np.array([[-1, 0.5, 0.5], [-1, 0.5, 0.5], [0, 0.5, 1.0], [1, 0.5, 0.5], [-1, 2, 0.5]], float)
+    ends = np.array([[2, 0.5, 0.5], [-0.1, 0.5, 0.5], [1, 0.5, 1.0], [3, 0.5, 0.5], [2, 2, 0.5]], float)
+    # through, short of it, grazing the top face, starting on a face going away, missing
+    assert list(segments_blocked(starts, ends, b.planes, margin=1e-9)) == [True, False, False, False, False]
+
+
+def test_clipped_polyhedron():
+    b = box_polyhedron([0, 0, 0], [2, 2, 2])
+    half = b.clipped(np.array([0, 0, 1.0, -1.0]))  # keep z <= 1
+    assert half.volume() == pytest.approx(4.0)
+    assert b.clipped(np.array([0, 0, 1.0, 5.0])) is None
+    assert b.clipped(np.array([0, 0, 1.0, -5.0])) is b
