@@ -1,0 +1,118 @@
+"""The command line: the contract's commands, columns and keys; bad input exits 2 and writes nothing."""
+
+import csv
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+
+from nishita_jax.cli import main
+
+SMALL = """
+name = "small"
+[materials]
+wall = 0.5
+floor = 0.3
+desk = 0.4
+[mesh]
+width = 0.5
+[room]
+min = [0, 0, 0]
+max = [3, 2, 2.5]
+material = "wall"
+faces = { "z-" = "floor" }
+[[solid]]
+name = "desk"
+min = [1, 0.6, 0]
+max = [2, 1.4, 0.7]
+material = "desk"
+[[light]]
+type = "area"
+vertices = [[1.2, 0.8, 2.5], [1.2, 1.2, 2.5], [1.8, 1.2, 2.5], [1.8, 0.8, 2.5]]
+luminance = 2000
+[[sensor]]
+name = "desk top"
+position = [1.5, 1.0, 0.7]
+normal = [0, 0, 1]
+[[sensor]]
+name = "in the air"
+position = [0.5, 0.5, 1.0]
+normal = [0, 0, 1]
+[[grid]]
+name = "floor"
+origin = [0.25, 0.25, 0]
+u = [2.5, 0, 0]
+v = [0, 1.5, 0]
+nu = 3
+nv = 2
+"""
+
+
+@pytest.fixture
+def small(tmp_path):
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL)
+    return path
+
+
+def test_check_prints_the_mesh(small, capsys):
+    assert main(["check", str(small)]) == 0
+    out = capsys.readouterr().out
+    assert "points" in out and "desk" in out and "memory" in out
+
+
+def test_solve_writes_the_contract_columns_and_keys(small, tmp_path, capsys):
+    out_csv, out_json = tmp_path / "r.csv", tmp_path / "r.json"
+    assert main(["solve", str(small), "--csv", str(out_csv), "--json", str(out_json)]) == 0
+    rows = list(csv.reader(out_csv.open()))
+    assert rows[0] == ["name", "x", "y", "z", "nx", "ny", "nz", "direct", "indirect", "total"]
+    names = [r[0] for r in rows[1:]]
+    assert names == ["desk top", "in the air", "floor[0,0]", "floor[1,0]", "floor[2,0]", "floor[0,1]", "floor[1,1]", "floor[2,1]"]
+    for r in rows[1:]:
+        d, i, t = map(float, r[7:])
+        assert all(math.isfinite(x) for x in (d, i, t))
+        assert d >= 0 and i >= 0 and t == pytest.approx(d + i, rel=1e-12)
+        # shortest round trip: the text reads back to the same float and is repr's own form
+        assert r[9] == repr(float(r[9]))
+    summary = json.loads(out_json.read_text())
+    for key in ("mesh_points", "bounces", "seconds", "grids"):
+        assert key in summary
+    assert "total" in summary["seconds"]
+    g = summary["grids"][0]
+    assert set(g) >= {"name", "min", "mean", "max", "uniformity"}
+    assert g["uniformity"] == pytest.approx(g["min"] / g["mean"])
+
+
+def test_bad_scene_exits_2_and_writes_nothing(small, tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(SMALL.replace("wall = 0.5", "wall = 1.5"))
+    out_csv = tmp_path / "r.csv"
+    assert main(["solve", str(bad), "--csv", str(out_csv)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("nishita-jax: error: materials.wall:") and err.count("\n") == 1
+    assert not out_csv.exists()
+    # an existing file is not truncated either
+    out_csv.write_text("keep me")
+    assert main(["solve", str(bad), "--csv", str(out_csv)]) == 2
+    assert out_csv.read_text() == "keep me"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".tmp-")]
+
+
+def test_usage_errors_exit_2(small, tmp_path, capsys):
+    assert main(["solve", "--example", "no-such-room"]) == 2
+    assert "available:" in capsys.readouterr().err
+    assert main(["solve", str(small), "--csv", str(tmp_path / "missing" / "r.csv")]) == 2
+    assert main(["solve"]) == 2
+    assert main(["render", str(small), "-o", str(tmp_path / "x.bmpx")]) == 2
+    assert not (tmp_path / "x.bmpx").exists()
+
+
+def test_console_script_exit_status(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[[light]]\ntype = 'point'\nposition = [0, 0]\nintensity = 1\n")
+    proc = subprocess.run([sys.executable, "-m", "nishita_jax.cli", "check", str(bad)], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == "nishita-jax: error: light[0].position: must have 3 coordinates"
+    assert "Traceback" not in proc.stderr
