@@ -1,0 +1,84 @@
+"""nishita-jax: exact direct illuminance with soft shadows plus diffuse
+interreflection in rooms of convex polyhedra, after Nishita & Nakamae (1985).
+
+float64 is switched on for JAX when this package is imported (the accuracy
+targets of the interreflection are set in float64; see the README), unless the
+environment sets ``NISHITA_JAX_X64=0`` before the import.
+"""
+
+import os as _os
+
+import jax as _jax
+
+if _os.environ.get("NISHITA_JAX_X64", "1") != "0":
+    _jax.config.update("jax_enable_x64", True)
+
+from .geometry import ConvexPolyhedron, GeometryError, box_polyhedron, hull_polyhedron
+from .mesh import FaceGrid, Mesh, build_mesh, default_width, interpolation_weights
+from .pipeline import Prepared, Result, evaluate, illuminance_model, prepare, render_scene, solve_scene
+from .scene import (
+    AreaLight,
+    Camera,
+    FitSettings,
+    Grid,
+    IESPointLight,
+    LinearLight,
+    MeshSettings,
+    Patch,
+    PointLight,
+    PolyhedronLight,
+    Scene,
+    SceneError,
+    Sensor,
+    SolveSettings,
+    Surface,
+)
+from .scenefile import load_scene, loads_scene, scene_from_dict, scene_to_dict
+from .shadows import DirectResult, direct_illuminance
+from .solve import InterreflectionSolution, LinearSolve, Series, solve_interreflection
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "AreaLight",
+    "Camera",
+    "ConvexPolyhedron",
+    "DirectResult",
+    "FaceGrid",
+    "FitSettings",
+    "GeometryError",
+    "Grid",
+    "IESPointLight",
+    "InterreflectionSolution",
+    "LinearLight",
+    "LinearSolve",
+    "Mesh",
+    "MeshSettings",
+    "Patch",
+    "PointLight",
+    "PolyhedronLight",
+    "Prepared",
+    "Result",
+    "Scene",
+    "SceneError",
+    "Sensor",
+    "Series",
+    "SolveSettings",
+    "Surface",
+    "box_polyhedron",
+    "build_mesh",
+    "default_width",
+    "direct_illuminance",
+    "evaluate",
+    "hull_polyhedron",
+    "illuminance_model",
+    "interpolation_weights",
+    "load_scene",
+    "loads_scene",
+    "prepare",
+    "render_scene",
+    "scene_from_dict",
+    "scene_to_dict",
+    "solve_interreflection",
+    "solve_scene",
+]

@@ -190,7 +190,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("--samples must be at least 1")
     try:
         return int(args.func(args) or 0)
-    except (SceneError, UsageError) as exc:
+    except ValueError as exc:
+        # every input error of the package (SceneError, IESError, PictureError, ...) is a
+        # ValueError defined here; anything else is a bug and keeps its traceback
+        if not type(exc).__module__.startswith("nishita_jax"):
+            raise
         print(f"nishita-jax: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # the input was fine; writing failed (disk full, permissions)
