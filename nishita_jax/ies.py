@@ -1,0 +1,341 @@
+"""IES LM-63 photometric files (type C) and the intensity they give.
+
+A luminaire measured on a goniometer is a table of intensities I(gamma, phi)
+in candela: gamma the vertical angle from the luminaire's aim (nadir for a
+downlight), phi the horizontal angle about the aim.  The paper's point
+sources (§2, "point sources ... with distribution characteristics") are such
+tables; `nishita_jax.direct.point_illuminance` turns them into E = I cos(theta)
+/ r^2.
+
+Files: LM-63-1986 (no header line), LM-63-1991 (``IESNA91``), LM-63-1995 and
+LM-63-2002 (``IESNA:LM-63-...``).  After the label / keyword lines comes
+``TILT=NONE`` (lamp-tilt data, ``TILT=INCLUDE`` or a tilt file, is refused),
+then the numbers, separated by blanks, commas or line breaks:
+
+    lamps  lumens/lamp  multiplier  n_vertical  n_horizontal
+    photometric-type  units-type  width  length  height
+    ballast-factor  ballast-lamp-factor (future use in 2002)  input-watts
+    n_vertical vertical angles, n_horizontal horizontal angles,
+    n_horizontal rows of n_vertical candela values.
+
+Only photometric type C (1) is read.  Type C symmetries follow the last
+horizontal angle: 0 (one column: rotationally symmetric), 90 (symmetric in
+each quadrant), 180 (symmetric about the 0-180 plane), 360 (no symmetry); a
+2002 table from 90 to 270 is symmetric about the 90-270 plane.  Vertical
+angles run 0-90, 90-180 or 0-180 (or any part of 0-180); the intensity is 0
+outside the table.  Between table entries the intensity is bilinear in
+(gamma, phi).  `Photometry.flux` integrates exactly that interpolant over
+the sphere: bilinear in angle, times sin(gamma) done in closed form.
+
+`Photometry.candela` gives the raw table; the candela multiplier, ballast
+factor and ballast-lamp factor are `Photometry.factor`, applied (with the
+scene's multiplier) as `IESPointLight.scale`.
+
+Frame: gamma is measured from `aim`, phi from `c0` (made orthogonal to aim)
+towards c0 x aim; for aim = (0, 0, -1), c0 = (1, 0, 0), C90 is +y.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+import numpy as np
+
+from ._types import Float, NDArray
+
+__all__ = [
+    "IESError",
+    "Photometry",
+    "parse_ies",
+    "load_ies",
+    "ies_angles",
+    "ies_candela_toward",
+]
+
+
+class IESError(ValueError):
+    """An IES file that cannot be read; the message names the line."""
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Photometry:
+    """A type C candela table and the numbers around it.
+
+    vertical_angles:   (nv,) degrees, increasing, within [0, 180]
+    horizontal_angles: (nh,) degrees, increasing
+    table:             (nh, nv) candela, row j at horizontal_angles[j]
+    """
+
+    vertical_angles: Float[NDArray, " nv"]
+    horizontal_angles: Float[NDArray, " nh"]
+    table: Float[NDArray, "nh nv"]
+    multiplier: float = 1.0
+    ballast_factor: float = 1.0
+    ballast_lamp_factor: float = 1.0
+    lamps: int = 1
+    lumens_per_lamp: float = -1.0
+    input_watts: float = 0.0
+    units_type: int = 2
+    width: float = 0.0
+    length: float = 0.0
+    height: float = 0.0
+    version: str = "LM-63-2002"
+    keywords: tuple[tuple[str, str], ...] = ()
+
+    def __post_init__(self) -> None:
+        v = np.asarray(self.vertical_angles, dtype=np.float64)
+        h = np.asarray(self.horizontal_angles, dtype=np.float64)
+        t = np.asarray(self.table, dtype=np.float64)
+        object.__setattr__(self, "vertical_angles", v)
+        object.__setattr__(self, "horizontal_angles", h)
+        object.__setattr__(self, "table", t)
+        _check_table(v, h, t)
+
+    @property
+    def factor(self) -> float:
+        """Candela multiplier x ballast factor x ballast-lamp factor."""
+        return float(self.multiplier * self.ballast_factor * self.ballast_lamp_factor)
+
+    @property
+    def symmetry(self) -> str:
+        """'rotational', 'quadrant', 'bilateral', 'bilateral-90' or 'none'."""
+        h = self.horizontal_angles
+        if len(h) == 1:
+            return "rotational"
+        if h[0] == 90.0:
+            return "bilateral-90"
+        return {90.0: "quadrant", 180.0: "bilateral", 360.0: "none"}[float(h[-1])]
+
+    def _table_phi(self, phi: NDArray) -> NDArray:
+        phi = np.mod(phi, 360.0)
+        sym = self.symmetry
+        if sym == "quadrant":
+            phi = np.where(phi > 180.0, 360.0 - phi, phi)
+            phi = np.where(phi > 90.0, 180.0 - phi, phi)
+        elif sym == "bilateral":
+            phi = np.where(phi > 180.0, 360.0 - phi, phi)
+        elif sym == "bilateral-90":
+            phi = np.where(phi < 90.0, 180.0 - phi, np.where(phi > 270.0, 540.0 - phi, phi))
+        return phi
+
+    def candela(self, gamma_deg: Float[NDArray, "..."], phi_deg: Float[NDArray, "..."]) -> Float[NDArray, "..."]:
+        """Table intensity (cd, without `factor`) at vertical gamma, horizontal phi (degrees).
+
+        Bilinear in (gamma, phi); 0 for gamma outside the table's range.
+        """
+        gamma, phi = np.broadcast_arrays(np.asarray(gamma_deg, dtype=np.float64), np.asarray(phi_deg, dtype=np.float64))
+        v, h, t = self.vertical_angles, self.horizontal_angles, self.table
+        iv, wv = _bracket(v, gamma)
+        if len(h) == 1:
+            col = t[0]
+            val = (1.0 - wv) * col[iv] + wv * col[np.minimum(iv + 1, len(v) - 1)]
+        else:
+            ih, wh = _bracket(h, self._table_phi(phi))
+            iv1 = np.minimum(iv + 1, len(v) - 1)
+            ih1 = np.minimum(ih + 1, len(h) - 1)
+            val = (1.0 - wh) * ((1.0 - wv) * t[ih, iv] + wv * t[ih, iv1]) + wh * (
+                (1.0 - wv) * t[ih1, iv] + wv * t[ih1, iv1]
+            )
+        inside = (gamma >= v[0]) & (gamma <= v[-1])
+        return np.where(inside, val, 0.0)
+
+    def flux(self) -> float:
+        """Luminous flux (lm, without `factor`) of the interpolated table over the sphere."""
+        v = np.radians(self.vertical_angles)
+        h = np.radians(self.horizontal_angles)
+        # integral of each vertical hat function times sin(gamma), in closed form
+        wv = np.zeros(len(v))
+        if len(v) > 1:
+            g0, g1 = v[:-1], v[1:]
+            step = g1 - g0
+            right = (np.sin(g1) - np.sin(g0) - step * np.cos(g1)) / step
+            left = (np.cos(g0) - np.cos(g1)) - right
+            np.add.at(wv, np.arange(len(v) - 1), left)
+            np.add.at(wv, np.arange(1, len(v)), right)
+        if len(h) == 1:
+            wh = np.array([2.0 * np.pi])
+        else:
+            step = np.diff(h)
+            wh = np.zeros(len(h))
+            wh[:-1] += 0.5 * step
+            wh[1:] += 0.5 * step
+            wh *= {"quadrant": 4.0, "bilateral": 2.0, "bilateral-90": 2.0, "none": 1.0}[self.symmetry]
+        return float(wh @ self.table @ wv)
+
+
+def _bracket(grid: NDArray, x: NDArray) -> tuple[NDArray, NDArray]:
+    """Index i and weight w with x = (1 - w) grid[i] + w grid[i + 1], clamped to the grid."""
+    if len(grid) == 1:
+        return np.zeros(x.shape, dtype=np.int64), np.zeros(x.shape)
+    i = np.clip(np.searchsorted(grid, x, side="right") - 1, 0, len(grid) - 2)
+    w = np.clip((x - grid[i]) / (grid[i + 1] - grid[i]), 0.0, 1.0)
+    return i, w
+
+
+def _check_table(v: NDArray, h: NDArray, t: NDArray) -> None:
+    if v.ndim != 1 or h.ndim != 1 or len(v) < 1 or len(h) < 1:
+        raise IESError("the angle lists must be non-empty")
+    if t.shape != (len(h), len(v)):
+        raise IESError(f"the candela table must have shape ({len(h)}, {len(v)}), got {t.shape}")
+    if not (np.all(np.isfinite(v)) and np.all(np.isfinite(h)) and np.all(np.isfinite(t))):
+        raise IESError("angles and candela values must be finite numbers")
+    if np.any(np.diff(v) <= 0) or np.any(np.diff(h) <= 0):
+        raise IESError("vertical and horizontal angles must be strictly increasing")
+    if v[0] < 0.0 or v[-1] > 180.0:
+        raise IESError(f"vertical angles must lie within 0-180 degrees, got {v[0]:g}-{v[-1]:g}")
+    ok = (len(h) == 1 and h[0] == 0.0) or (h[0] == 0.0 and h[-1] in (90.0, 180.0, 360.0)) or (h[0] == 90.0 and h[-1] == 270.0)
+    if not ok:
+        raise IESError(
+            f"horizontal angles {h[0]:g}-{h[-1]:g}: type C needs 0 (one angle), 0-90, 0-180, 0-360 or 90-270"
+        )
+    if np.any(t < 0.0):
+        raise IESError("candela values must not be negative")
+
+
+def parse_ies(text: str, source: str = "<string>") -> Photometry:
+    """Read the text of an IES LM-63 file (1986, 1991, 1995 or 2002)."""
+    lines = text.splitlines()
+    if not lines:
+        raise IESError(f"{source}: the file is empty")
+    first = lines[0].strip().lstrip("\ufeff")
+    if first.upper().startswith("IESNA"):
+        version = "LM-63-1991" if first.upper().startswith("IESNA91") else first.split(":", 1)[-1].strip() or first
+        start = 1
+    else:
+        version, start = "LM-63-1986", 0
+    keywords: list[tuple[str, str]] = []
+    tilt_line = None
+    for k in range(start, len(lines)):
+        line = lines[k].strip()
+        if line.upper().startswith("TILT"):
+            tilt_line = k
+            break
+        if line.startswith("[") and "]" in line:
+            key, value = line[1:].split("]", 1)
+            if key.strip().upper() == "MORE" and keywords:
+                keywords[-1] = (keywords[-1][0], keywords[-1][1] + "\n" + value.strip())
+            else:
+                keywords.append((key.strip().upper(), value.strip()))
+    if tilt_line is None:
+        raise IESError(f"{source}: no TILT= line")
+    tilt = lines[tilt_line].split("=", 1)[-1].strip() if "=" in lines[tilt_line] else ""
+    where = f"{source}, line {tilt_line + 1}"
+    if tilt.upper() == "INCLUDE":
+        raise IESError(f"{where}: TILT=INCLUDE (lamp-tilt data) is not supported; only TILT=NONE")
+    if tilt.upper() != "NONE":
+        raise IESError(f"{where}: unknown tilt {lines[tilt_line].strip()!r}; only TILT=NONE is supported")
+
+    tokens: list[tuple[str, int]] = []
+    for k in range(tilt_line + 1, len(lines)):
+        tokens += [(tok, k + 1) for tok in lines[k].replace(",", " ").split()]
+    pos = 0
+
+    def take(count: int, what: str) -> list[float]:
+        nonlocal pos
+        if pos + count > len(tokens):
+            last = tokens[-1][1] if tokens else tilt_line + 1
+            raise IESError(f"{source}, line {last}: the file ends before the {what}")
+        out = []
+        for tok, line_no in tokens[pos : pos + count]:
+            try:
+                out.append(float(tok))
+            except ValueError:
+                raise IESError(f"{source}, line {line_no}: {tok!r} is not a number ({what})") from None
+        pos += count
+        return out
+
+    head = take(10, "lamp and luminaire data")
+    lamps, lumens, multiplier, nv, nh, ptype, units, width, length, height = head
+    line_of_head = tokens[3][1]
+    if nv != int(nv) or nh != int(nh) or nv < 1 or nh < 1:
+        raise IESError(f"{source}, line {line_of_head}: the numbers of angles must be positive integers")
+    if ptype != 1:
+        kind = {2: "B", 3: "A"}.get(int(ptype), str(ptype))
+        raise IESError(
+            f"{source}, line {tokens[5][1]}: photometric type {kind} is not supported; only type C (1)"
+        )
+    ballast, ballast_lamp, watts = take(3, "ballast factor, ballast-lamp factor and input watts")
+    nv, nh = int(nv), int(nh)
+    vertical = take(nv, f"{nv} vertical angles")
+    horizontal = take(nh, f"{nh} horizontal angles")
+    candela = take(nv * nh, f"{nv * nh} candela values")
+    if pos != len(tokens):
+        raise IESError(f"{source}, line {tokens[pos][1]}: unexpected data after the candela table")
+    try:
+        return Photometry(
+            vertical_angles=np.array(vertical),
+            horizontal_angles=np.array(horizontal),
+            table=np.array(candela).reshape(nh, nv),
+            multiplier=multiplier,
+            ballast_factor=ballast,
+            ballast_lamp_factor=ballast_lamp,
+            lamps=int(lamps),
+            lumens_per_lamp=lumens,
+            input_watts=watts,
+            units_type=int(units),
+            width=width,
+            length=length,
+            height=height,
+            version=version,
+            keywords=tuple(keywords),
+        )
+    except IESError as exc:
+        raise IESError(f"{source}: {exc}") from None
+
+
+def load_ies(path: str | os.PathLike) -> Photometry:
+    """Read an IES LM-63 file (type C, TILT=NONE)."""
+    try:
+        with open(path, encoding="latin-1") as fh:
+            text = fh.read()
+    except OSError as exc:
+        raise IESError(f"cannot read IES file {os.fspath(path)!r}: {exc.strerror}") from None
+    return parse_ies(text, source=os.fspath(path))
+
+
+def _frame(aim: NDArray, c0: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    aim = np.asarray(aim, dtype=np.float64)
+    c0 = np.asarray(c0, dtype=np.float64)
+    la = np.linalg.norm(aim)
+    if not (np.all(np.isfinite(aim)) and la > 0.0):
+        raise IESError("aim must be a finite non-zero vector")
+    a = aim / la
+    x = c0 - (c0 @ a) * a
+    lx = np.linalg.norm(x)
+    if not (np.all(np.isfinite(c0)) and lx > 1e-9 * np.linalg.norm(c0)):
+        raise IESError("c0 must be a finite vector not parallel to aim")
+    x = x / lx
+    return a, x, np.cross(x, a)
+
+
+def ies_angles(
+    aim: Float[NDArray, " 3"], c0: Float[NDArray, " 3"], directions: Float[NDArray, "N 3"]
+) -> tuple[Float[NDArray, " N"], Float[NDArray, " N"]]:
+    """(gamma, phi) in degrees of each direction (need not be unit) in the luminaire's frame.
+
+    A zero direction gets gamma = 0, phi = 0.
+    """
+    a, x, y = _frame(aim, c0)
+    d = np.asarray(directions, dtype=np.float64)
+    da, dx, dy = d @ a, d @ x, d @ y
+    gamma = np.degrees(np.arctan2(np.hypot(dx, dy), da))
+    phi = np.mod(np.degrees(np.arctan2(dy, dx)), 360.0)
+    return gamma, phi
+
+
+def ies_candela_toward(
+    photometry: Photometry,
+    aim: Float[NDArray, " 3"],
+    c0: Float[NDArray, " 3"],
+    scale: float,
+    position: Float[NDArray, " 3"],
+    points: Float[NDArray, "N 3"],
+) -> Float[NDArray, " N"]:
+    """Intensity (cd) from a luminaire at `position` toward each point: scale x table.
+
+    `scale` is everything on top of the table (e.g. `photometry.factor` times
+    the scene's multiplier: `IESPointLight.scale`).
+    """
+    gamma, phi = ies_angles(aim, c0, np.asarray(points, dtype=np.float64) - np.asarray(position, dtype=np.float64))
+    return float(scale) * photometry.candela(gamma, phi)
