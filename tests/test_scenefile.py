@@ -155,7 +155,9 @@ def test_relative_paths_are_relative_to_the_scene_file(tmp_path):
     sub.mkdir()
     from nishita_jax.scenefile import load_scene as load
 
-    (sub / "lamp.ies").write_text(open(os.path.join(os.path.dirname(example_path("empty-room")), "downlight.ies")).read())
+    shipped = os.path.join(os.path.dirname(example_path("empty-room")), "downlight.ies")
+    with open(shipped) as fh:
+        (sub / "lamp.ies").write_text(fh.read())
     (sub / "s.toml").write_text('[[light]]\ntype = "point"\nposition = [0, 0, 2]\nies = "lamp.ies"\n')
     scene = load(sub / "s.toml")
     assert scene.lights[0].path == "lamp.ies"
