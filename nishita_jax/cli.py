@@ -147,6 +147,20 @@ def cmd_fit(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    if args.radiance is None and args.mitsuba is None:
+        raise UsageError("export needs --radiance DIR and/or --mitsuba FILE")
+    from .export import cmd_export as export
+
+    return export(args)
+
+
+def cmd_bench(args) -> int:
+    from .bench import main as bench
+
+    return bench(args.rest)
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="nishita-jax",
@@ -180,6 +194,16 @@ def _parser() -> argparse.ArgumentParser:
     scene_args(q)
     q.add_argument("--json", metavar="FILE", help="fitted reflectances, standard errors, residuals, seconds")
     q.set_defaults(func=cmd_fit)
+
+    q = sub.add_parser("export", help="write the scene for Radiance and/or Mitsuba 3, for a second opinion")
+    scene_args(q)
+    q.add_argument("--radiance", metavar="DIR", help="a Radiance scene, rtrace -I input and run.sh")
+    q.add_argument("--mitsuba", metavar="FILE", help="a Mitsuba 3 XML scene (FILE.xml) with one sensor per point")
+    q.set_defaults(func=cmd_export)
+
+    q = sub.add_parser("bench", help="benchmarks: time against error (python -m nishita_jax.bench --help)", add_help=False)
+    q.add_argument("rest", nargs=argparse.REMAINDER)
+    q.set_defaults(func=cmd_bench)
     return p
 
 
