@@ -207,11 +207,34 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _enable_compilation_cache() -> None:
+    """Keep compiled kernels across runs: a cold start of JAX (compilation) would
+    otherwise dominate small jobs such as a few dozen meter readings.
+    NISHITA_JAX_CACHE=0 turns it off; NISHITA_JAX_CACHE=DIR puts it elsewhere."""
+    where = os.environ.get("NISHITA_JAX_CACHE", "")
+    if where == "0":
+        return
+    if not where:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        where = os.path.join(base, "nishita-jax", "jax")
+    try:
+        os.makedirs(where, exist_ok=True)
+    except OSError:
+        return  # a read-only home: run without the cache
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", where)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     if getattr(args, "samples", None) is not None and args.samples < 1:
         parser.error("--samples must be at least 1")
+    if args.command != "check":
+        _enable_compilation_cache()
     try:
         return int(args.func(args) or 0)
     except ValueError as exc:
