@@ -66,7 +66,8 @@ def test_check_prints_the_mesh(small, capsys):
 def test_solve_writes_the_contract_columns_and_keys(small, tmp_path, capsys):
     out_csv, out_json = tmp_path / "r.csv", tmp_path / "r.json"
     assert main(["solve", str(small), "--csv", str(out_csv), "--json", str(out_json)]) == 0
-    rows = list(csv.reader(out_csv.open()))
+    with out_csv.open() as fh:
+        rows = list(csv.reader(fh))
     assert rows[0] == ["name", "x", "y", "z", "nx", "ny", "nz", "direct", "indirect", "total"]
     names = [r[0] for r in rows[1:]]
     assert names == ["desk top", "in the air", "floor[0,0]", "floor[1,0]", "floor[2,0]", "floor[0,1]", "floor[1,1]", "floor[2,1]"]
