@@ -29,42 +29,9 @@ import numpy as np
 from ._tolerance import TOL
 from ._types import Array, Float, Int, NDArray
 from .scene import Scene
+from .sensors import Targets, scene_targets, target_weights, targets_on_faces
 
-__all__ = ["Targets", "Prepared", "Result", "scene_targets", "prepare", "illuminance_model", "evaluate", "solve_scene", "render_scene", "method_for"]
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class Targets:
-    """Sensors then grid points (grid by grid, i along u fastest): the rows of the CSV."""
-
-    names: tuple[str, ...]
-    points: Float[NDArray, "T 3"]
-    normals: Float[NDArray, "T 3"]
-    n_sensors: int
-    grid_slices: tuple[tuple[str, slice], ...]
-
-
-def scene_targets(scene: Scene) -> Targets:
-    names = [s.name for s in scene.sensors]
-    pts = [s.position for s in scene.sensors]
-    nrm = [s.normal for s in scene.sensors]
-    slices = []
-    start = len(names)
-    for g in scene.grids:
-        p = g.points()
-        for i, j in g.indices():
-            names.append(f"{g.name}[{i},{j}]")
-        pts.extend(p)
-        nrm.extend(np.broadcast_to(g.normal, p.shape))
-        slices.append((g.name, slice(start, start + len(p))))
-        start += len(p)
-    return Targets(
-        names=tuple(names),
-        points=np.asarray(pts, dtype=np.float64).reshape(-1, 3),
-        normals=np.asarray(nrm, dtype=np.float64).reshape(-1, 3),
-        n_sensors=len(scene.sensors),
-        grid_slices=tuple(slices),
-    )
+__all__ = ["Prepared", "Result", "prepare", "illuminance_model", "evaluate", "solve_scene", "render_scene", "method_for"]
 
 
 class ModelArrays(eqx.Module):
@@ -103,49 +70,6 @@ def _owner_of_points(scene: Scene, surface_index: NDArray) -> NDArray:
     return np.where(surface_index >= offset, surface_index - offset, -1)
 
 
-def _targets_on_faces(scene: Scene, mesh, targets: Targets) -> tuple[NDArray, NDArray]:
-    """(mesh face index or -1, owner solid or -1) of each target: a target lies on a
-    face when it is on the face's plane, inside its polygon and its normal looks the
-    same way as the face's receiving side."""
-    T = len(targets.points)
-    face = -np.ones(T, dtype=np.int64)
-    owner = -np.ones(T, dtype=np.int64)
-    tol = 1e3 * TOL.on_surface * scene.length_scale
-    offset = 1 if scene.room is not None else 0
-    for s_idx, surface in enumerate(scene.surfaces):
-        poly = surface.polyhedron
-        sign = -1.0 if surface.is_room else 1.0
-        for k in range(len(poly.faces)):
-            n = sign * poly.planes[k, :3]
-            dist = (targets.points - poly.vertices[poly.faces[k][0]]) @ n
-            cand = (np.abs(dist) <= tol) & (targets.normals @ n > 0.999)
-            if not cand.any():
-                continue
-            polygon = poly.face_polygon(k)
-            edges = np.roll(polygon, -1, axis=0) - polygon
-            inward = np.cross(poly.planes[k, :3], edges)  # for the outward normal, CCW: inward
-            inward /= np.linalg.norm(inward, axis=1, keepdims=True)
-            depth = np.einsum("ek,tek->te", inward, targets.points[:, None, :] - polygon[None])
-            inside = cand & np.all(depth >= -tol, axis=1)
-            if not inside.any():
-                continue
-            if s_idx >= offset:
-                owner[inside] = s_idx - offset
-            gf = _global_face(scene, s_idx, k)
-            from .mesh import mesh_face_of
-
-            mf = int(mesh_face_of(mesh, np.array([gf]))[0])
-            if mf >= 0:
-                face[inside] = mf
-    return face, owner
-
-
-def _global_face(scene: Scene, surface: int, face: int) -> int:
-    from .mesh import face_offsets
-
-    return int(face_offsets(scene)[surface] + face)
-
-
 def method_for(scene: Scene):
     from .solve import LinearSolve, Series
 
@@ -157,10 +81,10 @@ def method_for(scene: Scene):
 
 def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bool = False, dtype=None) -> Prepared:
     """All the geometry-only work for `scene` (see the module docstring)."""
-    from .formfactor import gather_matrix, make_operator
-    from .mesh import build_mesh, interpolation_weights
+    from .formfactor import make_operator
+    from .mesh import build_mesh
     from .shadows import direct_illuminance
-    from .visibility import Occluders, PackedVisibility, visibility_matrix, visibility_to_points
+    from .visibility import Occluders, PackedVisibility, visibility_matrix
 
     seconds: dict[str, float] = {}
     stats: dict[str, Any] = {}
@@ -183,7 +107,7 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
     direct_mesh = direct_illuminance(mesh.points, mesh.normals, scene.lights, occluder_polys, owner=mesh_owner,
                                      length_scale=scale, shadows=shadows)
     targets = scene_targets(scene)
-    target_face, target_owner = _targets_on_faces(scene, mesh, targets)
+    target_face, target_owner = targets_on_faces(scene, mesh, targets)
     direct_targets = direct_illuminance(targets.points, targets.normals, scene.lights, occluder_polys, owner=target_owner,
                                         length_scale=scale, shadows=shadows)
     stats["direct"] = {"mesh": getattr(direct_mesh, "stats", {}), "targets": getattr(direct_targets, "stats", {})}
@@ -207,22 +131,8 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
     lap("form_factors")
 
     T = len(targets.points)
-    idx = np.zeros((T, 4), dtype=np.int64)
-    w = np.zeros((T, 4))
+    idx, w, gather_targets, rows = target_weights(mesh, targets, target_face, occluders, length_scale=scale, shadows=shadows)
     on_face = target_face >= 0
-    if on_face.any():
-        i_on, w_on = interpolation_weights(mesh, target_face[on_face], targets.points[on_face])
-        idx[on_face] = i_on
-        w[on_face] = w_on
-    gather_targets = np.nonzero(~on_face)[0]
-    if len(gather_targets) and mesh.n:
-        if shadows:
-            visible = visibility_to_points(occluders, targets.points[gather_targets], mesh.points, mesh.normals, length_scale=scale)
-        else:
-            visible = np.ones((len(gather_targets), mesh.n), dtype=bool)
-        rows = gather_matrix(targets.points[gather_targets], targets.normals[gather_targets], mesh, visible)
-    else:
-        rows = np.zeros((len(gather_targets), mesh.n))
     stats["targets"] = {"on_meshed_faces": int(on_face.sum()), "gathered": int(len(gather_targets))}
     lap("sensors")
 

@@ -206,7 +206,7 @@ def ies_scene(tmp_path, aim, c0, sensors, multiplier=1.5, header="IESNA:LM-63-20
 
 def test_targets_in_csv_order():
     from nishita_jax.cli import example_path
-    from nishita_jax.pipeline import scene_targets
+    from nishita_jax.sensors import scene_targets
 
     scene = load_scene(example_path("computer-room"))
     names, points, normals = sensor_targets(scene)

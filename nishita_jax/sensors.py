@@ -1,0 +1,129 @@
+"""Sensors and grid points: where they are, and how they read the mesh.
+
+A sensor or grid point that lies on a meshed face reads that face's indirect
+illuminance by bilinear interpolation of the face's mesh points (the paper's
+eqs. 11-13); any other point (in the air, on a face of reflectance 0, on a
+covered part) gathers from every mesh point it can see, with the same form
+factors as the mesh itself.  Both are linear maps computed once from the
+geometry.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ._tolerance import TOL
+from ._types import Float, NDArray
+from .scene import Scene
+
+__all__ = ["Targets", "scene_targets", "targets_on_faces", "target_weights"]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Targets:
+    """Sensors then grid points (grid by grid, i along u fastest): the rows of the CSV."""
+
+    names: tuple[str, ...]
+    points: Float[NDArray, "T 3"]
+    normals: Float[NDArray, "T 3"]
+    n_sensors: int
+    grid_slices: tuple[tuple[str, slice], ...]
+
+
+def scene_targets(scene: Scene) -> Targets:
+    names = [s.name for s in scene.sensors]
+    pts = [s.position for s in scene.sensors]
+    nrm = [s.normal for s in scene.sensors]
+    slices = []
+    start = len(names)
+    for g in scene.grids:
+        p = g.points()
+        for i, j in g.indices():
+            names.append(f"{g.name}[{i},{j}]")
+        pts.extend(p)
+        nrm.extend(np.broadcast_to(g.normal, p.shape))
+        slices.append((g.name, slice(start, start + len(p))))
+        start += len(p)
+    return Targets(
+        names=tuple(names),
+        points=np.asarray(pts, dtype=np.float64).reshape(-1, 3),
+        normals=np.asarray(nrm, dtype=np.float64).reshape(-1, 3),
+        n_sensors=len(scene.sensors),
+        grid_slices=tuple(slices),
+    )
+
+
+def targets_on_faces(scene: Scene, mesh, targets: Targets) -> tuple[NDArray, NDArray]:
+    """(mesh face index or -1, owner solid or -1) of each target: a target lies on a
+    face when it is on the face's plane, inside its polygon and its normal looks the
+    same way as the face's receiving side."""
+    T = len(targets.points)
+    face = -np.ones(T, dtype=np.int64)
+    owner = -np.ones(T, dtype=np.int64)
+    tol = 1e3 * TOL.on_surface * scene.length_scale
+    offset = 1 if scene.room is not None else 0
+    for s_idx, surface in enumerate(scene.surfaces):
+        poly = surface.polyhedron
+        sign = -1.0 if surface.is_room else 1.0
+        for k in range(len(poly.faces)):
+            n = sign * poly.planes[k, :3]
+            dist = (targets.points - poly.vertices[poly.faces[k][0]]) @ n
+            cand = (np.abs(dist) <= tol) & (targets.normals @ n > 0.999)
+            if not cand.any():
+                continue
+            polygon = poly.face_polygon(k)
+            edges = np.roll(polygon, -1, axis=0) - polygon
+            inward = np.cross(poly.planes[k, :3], edges)  # for the outward normal, CCW: inward
+            inward /= np.linalg.norm(inward, axis=1, keepdims=True)
+            depth = np.einsum("ek,tek->te", inward, targets.points[:, None, :] - polygon[None])
+            inside = cand & np.all(depth >= -tol, axis=1)
+            if not inside.any():
+                continue
+            if s_idx >= offset:
+                owner[inside] = s_idx - offset
+            gf = global_face(scene, s_idx, k)
+            from .mesh import mesh_face_of
+
+            mf = int(mesh_face_of(mesh, np.array([gf]))[0])
+            if mf >= 0:
+                face[inside] = mf
+    return face, owner
+
+
+def global_face(scene: Scene, surface: int, face: int) -> int:
+    from .mesh import face_offsets
+
+    return int(face_offsets(scene)[surface] + face)
+
+
+def target_weights(mesh, targets: Targets, target_face: NDArray, occluders, *, length_scale: float, shadows: bool = True):
+    """The two linear maps from mesh values to target indirect illuminance.
+
+    Returns (index (T,4), weight (T,4)): bilinear weights on the indirect
+    illuminance of the mesh points, zero rows for gathered targets; and
+    (gather_targets (Tg,), rows (Tg, n)): for the targets off the meshed faces,
+    indirect = rows @ (rho * E) over the mesh points they see.
+    """
+    from .formfactor import gather_matrix
+    from .mesh import interpolation_weights
+    from .visibility import visibility_to_points
+
+    T = len(targets.points)
+    idx = np.zeros((T, 4), dtype=np.int64)
+    w = np.zeros((T, 4))
+    on_face = target_face >= 0
+    if on_face.any():
+        idx[on_face], w[on_face] = interpolation_weights(mesh, target_face[on_face], targets.points[on_face])
+    gather_targets = np.nonzero(~on_face)[0]
+    if len(gather_targets) and mesh.n:
+        if shadows:
+            visible = visibility_to_points(occluders, targets.points[gather_targets], mesh.points, mesh.normals,
+                                           length_scale=length_scale)
+        else:
+            visible = np.ones((len(gather_targets), mesh.n), dtype=bool)
+        rows = gather_matrix(targets.points[gather_targets], targets.normals[gather_targets], mesh, visible)
+    else:
+        rows = np.zeros((len(gather_targets), mesh.n))
+    return idx, w, gather_targets, rows
