@@ -107,7 +107,7 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
     direct_mesh = direct_illuminance(mesh.points, mesh.normals, scene.lights, occluder_polys, owner=mesh_owner,
                                      length_scale=scale, shadows=shadows)
     targets = scene_targets(scene)
-    target_face, target_owner = targets_on_faces(scene, mesh, targets)
+    target_face, target_owner, covered = targets_on_faces(scene, mesh, targets)
     direct_targets = direct_illuminance(targets.points, targets.normals, scene.lights, occluder_polys, owner=target_owner,
                                         length_scale=scale, shadows=shadows)
     stats["direct"] = {"mesh": getattr(direct_mesh, "stats", {}), "targets": getattr(direct_targets, "stats", {})}
@@ -131,7 +131,7 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
     lap("form_factors")
 
     T = len(targets.points)
-    idx, w, gather_targets, rows = target_weights(mesh, targets, target_face, occluders, length_scale=scale, shadows=shadows)
+    idx, w, gather_targets, rows = target_weights(mesh, targets, target_face, covered, occluders, length_scale=scale, shadows=shadows)
     on_face = target_face >= 0
     stats["targets"] = {"on_meshed_faces": int(on_face.sum()), "gathered": int(len(gather_targets))}
     lap("sensors")

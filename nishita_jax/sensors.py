@@ -55,15 +55,26 @@ def scene_targets(scene: Scene) -> Targets:
     )
 
 
-def targets_on_faces(scene: Scene, mesh, targets: Targets) -> tuple[NDArray, NDArray]:
-    """(mesh face index or -1, owner solid or -1) of each target: a target lies on a
+def targets_on_faces(scene: Scene, mesh, targets: Targets) -> tuple[NDArray, NDArray, NDArray]:
+    """(mesh face index or -1, owner solid or -1, covered) of each target: a target lies on a
     face when it is on the face's plane, inside its polygon and its normal looks the
-    same way as the face's receiving side."""
+    same way as the face's receiving side.
+
+    A target that looks into a solid (the floor under a desk, a sensor facing
+    into a desk top) is `covered`: no light reaches it, and it must not
+    interpolate the uncovered mesh points nearby.
+    """
+    from .geometry import points_inside
+
     T = len(targets.points)
     face = -np.ones(T, dtype=np.int64)
     owner = -np.ones(T, dtype=np.int64)
     tol = 1e3 * TOL.on_surface * scene.length_scale
     offset = 1 if scene.room is not None else 0
+    lifted = targets.points + 1e3 * TOL.ray_offset * scene.length_scale * targets.normals
+    covered = np.zeros(T, dtype=bool)
+    for solid in scene.solids:
+        covered |= points_inside(lifted, solid.polyhedron.planes)
     for s_idx, surface in enumerate(scene.surfaces):
         poly = surface.polyhedron
         sign = -1.0 if surface.is_room else 1.0
@@ -88,8 +99,8 @@ def targets_on_faces(scene: Scene, mesh, targets: Targets) -> tuple[NDArray, NDA
 
             mf = int(mesh_face_of(mesh, np.array([gf]))[0])
             if mf >= 0:
-                face[inside] = mf
-    return face, owner
+                face[inside & ~covered] = mf
+    return face, owner, covered
 
 
 def global_face(scene: Scene, surface: int, face: int) -> int:
@@ -98,7 +109,8 @@ def global_face(scene: Scene, surface: int, face: int) -> int:
     return int(face_offsets(scene)[surface] + face)
 
 
-def target_weights(mesh, targets: Targets, target_face: NDArray, occluders, *, length_scale: float, shadows: bool = True):
+def target_weights(mesh, targets: Targets, target_face: NDArray, covered: NDArray, occluders, *, length_scale: float,
+                   shadows: bool = True):
     """The two linear maps from mesh values to target indirect illuminance.
 
     Returns (index (T,4), weight (T,4)): bilinear weights on the indirect
@@ -123,6 +135,7 @@ def target_weights(mesh, targets: Targets, target_face: NDArray, occluders, *, l
                                            length_scale=length_scale)
         else:
             visible = np.ones((len(gather_targets), mesh.n), dtype=bool)
+        visible &= ~covered[gather_targets, None]
         rows = gather_matrix(targets.points[gather_targets], targets.normals[gather_targets], mesh, visible)
     else:
         rows = np.zeros((len(gather_targets), mesh.n))

@@ -17,6 +17,7 @@ def room(extra_sensors=()):
         {"name": "wall, 1 mm off", "position": [3.0 - 1e-3, 1.1, 1.4], "normal": [-1, 0, 0]},
         {"name": "desk top", "position": [0.9, 0.9, 0.7], "normal": [0, 0, 1]},
         {"name": "desk top, facing down", "position": [0.9, 0.9, 0.7], "normal": [0, 0, -1]},
+        {"name": "floor under the desk", "position": [0.9, 0.9, 0.0], "normal": [0, 0, 1]},
         *extra_sensors,
     ]
     return scene_from_dict({
@@ -32,10 +33,11 @@ def room(extra_sensors=()):
 def test_targets_are_matched_to_their_faces():
     scene = room()
     prepared = prepare(scene)
-    face, owner = targets_on_faces(scene, prepared.mesh, scene_targets(scene))
+    face, owner, covered = targets_on_faces(scene, prepared.mesh, scene_targets(scene))
     on = face >= 0
-    assert list(on) == [True, False, True, False, True, False]
-    assert list(owner) == [-1, -1, -1, -1, 0, -1]
+    assert list(on) == [True, False, True, False, True, False, False]
+    assert list(owner) == [-1, -1, -1, -1, 0, -1, -1]
+    assert list(covered) == [False] * 5 + [True, True]
 
 
 def test_bilinear_and_gather_agree_next_to_a_surface():
@@ -46,9 +48,12 @@ def test_bilinear_and_gather_agree_next_to_a_surface():
     assert ind["wall, 1 mm off"] == pytest.approx(ind["wall"], rel=0.03)
 
 
-def test_a_sensor_facing_into_a_solid_reads_no_light():
+@pytest.mark.parametrize("name", ["desk top, facing down", "floor under the desk"])
+def test_a_sensor_covered_by_a_solid_reads_no_light(name):
+    # regression: a floor sensor under a desk used to interpolate the nearest
+    # uncovered floor points and read light that cannot reach it
     r = evaluate(prepare(room()))
-    k = r.sensor_names.index("desk top, facing down")
+    k = r.sensor_names.index(name)
     assert r.sensor_direct[k] == 0.0
-    assert abs(r.sensor_indirect[k]) < 1e-6 * r.sensor_total.max()
+    assert abs(r.sensor_indirect[k]) < 1e-9 * r.sensor_total.max()
     assert np.all(np.isfinite(r.sensor_total))
