@@ -1,0 +1,680 @@
+"""Fitting reflectances (and lamp outputs) to illuminance meter readings.
+
+The lighting engineer's inverse problem: a room has been surveyed with a lux
+meter at a few points, the geometry and the luminaires are known, and the
+reflectances of some materials are not (the paint of the walls, the carpet),
+nor, often, the lamps' real output (ageing, dirt: the maintenance factor).
+Because every sensor value of the paper's model is a smooth function of the
+reflectances and linear in each light's output,
+
+    E_s(rho, c) = sum_l c_l E0_s,l + (indirect part of eqs. 8-9 or the linear solve),
+
+the unknowns are found by nonlinear least squares on the readings m_s,
+
+    min over (rho_free, c)   sum_s w_s^2 (E_s(rho, c) - m_s)^2,
+
+with `optimistix.least_squares` (Levenberg-Marquardt or Gauss-Newton).  The
+Jacobian the solver needs comes from JAX autodiff straight through the bounce
+series or the linear solve of `nishita_jax.pipeline.illuminance_model`; the
+geometry (direct illuminance per light, form factors, shadow bits, sensor
+weights) is prepared once by `pipeline.prepare` and passed to the compiled
+solver as arguments, never closed over (jax#16278), so that a second fit on
+the same prepared scene (other readings, other starting guess) runs the same
+compiled code.
+
+Derivatives.  The solver's Jacobian (and `sensor_jacobian`, dE_s/drho_m and
+dE_s/dc_l for any use) is built in forward mode: the p directions go through
+the bounce series (eqs. 8-9) or the linear solve (eqs. 4-5) together, which
+for a handful of unknowns and tens of sensors is far cheaper than reverse
+mode, and it never keeps the operator once per bounce (see `_residual`).
+
+Bounds.  A reflectance must stay in (0, 1) and a light scale above 0; the
+solver works on unbounded variables z = logit(rho) and u = log(c), and the
+reported values are sigmoid(z) and exp(u).
+
+Uncertainty.  At the optimum the Jacobian J of the (weighted) residuals is
+taken with respect to the reflectances and scales themselves (not z, u), and
+the usual asymptotic covariance is
+
+    cov = s^2 (J^T J)^-1,   s^2 = RSS / (m - p),
+
+m readings, p unknowns.  A free material that no sensor sees (directly or
+through interreflection) has a zero column in J; it is left at its starting
+value, named in the warnings, and given the standard error 1/sqrt(12) of a
+reflectance known only to lie in [0, 1] (a light scale: its own value), as is
+every parameter in a direction where J^T J is numerically singular.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+import time
+from functools import partial
+from typing import Any, Mapping, Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+
+from ._types import Array, Float, Int, NDArray
+from .pipeline import Prepared, illuminance_model, method_for, prepare
+from .scene import Scene, SceneError
+
+__all__ = ["FitError", "FitResult", "SensorJacobian", "fit", "fit_scene", "sensor_jacobian", "SOLVERS", "PRIOR_STD"]
+
+#: the least-squares solvers `fit` accepts.
+SOLVERS = ("levenberg-marquardt", "gauss-newton")
+
+#: standard deviation of a reflectance known only to lie in [0, 1]: what an
+#: unidentifiable reflectance is reported with.
+PRIOR_STD = 1.0 / math.sqrt(12.0)
+
+#: a free parameter whose whole range moves the (weighted) sensor values by
+#: less than this fraction of the readings is seen by no sensor.
+_UNSEEN_REL = 1e-7
+
+#: condition number of the column-normalised Jacobian above which the fit is
+#: called ill-conditioned (standard errors large, parameters correlated) ...
+_ILL_COND = 1e4
+#: ... and above which a direction is treated as not determined at all.
+_SINGULAR_COND = 1e10
+
+#: start values are pulled this far inside (0, 1) so that their logit is finite.
+_EDGE = 1e-6
+
+# Python-side trace counters: the tests check that a fit compiles once.
+_TRACES: collections.Counter = collections.Counter()
+
+
+class FitError(ValueError):
+    """A bad argument to `fit` that is not a fault of the scene (an unknown solver, a bad start)."""
+
+
+# ----------------------------------------------------------------------------- the model
+
+
+class _FitArgs(eqx.Module):
+    """Everything the residual reads; a PyTree of arrays passed through `args`."""
+
+    arrays: Any  # pipeline.ModelArrays
+    operator: Any  # form-factor operator
+    base_rho: Float[Array, " M"]
+    free_index: Int[Array, " F"]
+    scale_map: Float[Array, "L P"]  # light l gets scale_map[l] @ c, or 1 where the row is zero
+    measured: Float[Array, " S"]  # one per sensor, 0 where there is no reading
+    weight: Float[Array, " S"]  # 0 for a sensor without a reading
+
+
+def _light_scale(scale_map: Float[Array, "L P"], c: Float[Array, " P"]) -> Float[Array, " L"]:
+    return scale_map @ c + (1.0 - scale_map.sum(axis=1))
+
+
+def _model(method, rho_free, c, args: _FitArgs):
+    """(total at every sensor (S,), the interreflection solution) at rho_free and scales c."""
+    rho = args.base_rho.at[args.free_index].set(rho_free)
+    scale = _light_scale(args.scale_map, c)
+    _, _, direct_t, indirect_t, sol = illuminance_model(args.arrays, args.operator, rho, scale, method)
+    # the sensors are the first targets (pipeline.Targets)
+    return (direct_t + indirect_t)[: args.measured.shape[0]], sol
+
+
+def _weighted_residual(method, rho_free, c, args: _FitArgs):
+    values, _ = _model(method, rho_free, c, args)
+    return args.weight * (values - args.measured)
+
+
+def _unbounded_residual(method, y, args: _FitArgs):
+    z, u = y
+    return _weighted_residual(method, jax.nn.sigmoid(z), jnp.exp(u), args)
+
+
+@eqx.filter_custom_jvp
+def _residual(y, args: _FitArgs, *, method):
+    """The solver's residual in unbounded variables (logit of rho, log of c).
+
+    Its derivative rule builds the (m, p) Jacobian in forward mode, the p
+    directions pushed through the bounce series together, and applies it to
+    the tangent.  Without the rule the solver would `jax.linearize` the
+    series, whose partial evaluation keeps the operator's arrays once per bounce
+    of the scan (seconds per step instead of milliseconds).  The geometry in
+    `args` is a constant of the fit and gets no tangent.
+    """
+    _TRACES["residual"] += 1
+    return _unbounded_residual(method, y, args)
+
+
+@_residual.def_jvp
+def _residual_jvp(primals, tangents, *, method):
+    _TRACES["residual"] += 1
+    y, args = primals
+    t_y, _ = tangents
+    r, (j_z, j_u) = _value_and_jacobian(partial(_unbounded_residual, method, args=args), y[0], y[1], pack=True)
+    t_z, t_u = (None, None) if t_y is None else t_y
+    t_out = jnp.zeros_like(r)
+    if t_z is not None:
+        t_out = t_out + j_z @ t_z
+    if t_u is not None:
+        t_out = t_out + j_u @ t_u
+    return r, t_out
+
+
+def _value_and_jacobian(f, a, b, *, pack: bool = False):
+    """f and its forward-mode Jacobian in (a, b); with pack, f takes the tuple (a, b).
+
+    One pass: the value rides along as the auxiliary output.
+    """
+    g = (lambda x, y: f((x, y))) if pack else f
+    (j_a, j_b), value = jax.jacfwd(lambda x, y: (g(x, y), g(x, y)), argnums=(0, 1), has_aux=True)(a, b)
+    return value, (j_a, j_b)
+
+
+@eqx.filter_jit
+def _fit_kernel(y0, args: _FitArgs, solver, method, max_steps: int):
+    """The whole fit in one compiled function: the solve, then J and the model at the optimum."""
+    _TRACES["fit"] += 1
+    sol = optx.least_squares(partial(_residual, method=method), solver, y0, args=args, max_steps=max_steps, throw=False)
+    z, u = sol.value
+    rho_free, c = jax.nn.sigmoid(z), jnp.exp(u)
+    values, inter = _model(method, rho_free, c, args)
+    _, (j_rho, j_c) = _value_and_jacobian(lambda r, s: _weighted_residual(method, r, s, args), rho_free, c)
+    return {
+        "rho": rho_free,
+        "scale": c,
+        "values": values,
+        "jac": jnp.concatenate([j_rho, j_c], axis=1),
+        "result": sol.result,
+        "steps": sol.stats["num_steps"],
+        "inter_result": inter.result,
+    }
+
+
+@eqx.filter_custom_jvp
+def _forward_matvec(x, operator):
+    return operator.matvec(x)
+
+
+@_forward_matvec.def_jvp
+def _forward_matvec_jvp(primals, tangents):
+    x, operator = primals
+    t_x, _ = tangents
+    y = operator.matvec(x)
+    return y, (jnp.zeros_like(y) if t_x is None else operator.matvec(t_x))
+
+
+class _ForwardOperator(eqx.Module):
+    """A form-factor operator whose product also has a forward-mode rule.
+
+    `formfactor.TiledFormFactors` defines only a reverse-mode rule
+    (custom_vjp), which forward mode cannot pass; G @ x is linear in x, so the
+    tangent of G @ x is G @ dx.
+    """
+
+    inner: Any
+
+    @property
+    def n(self) -> int:
+        return self.inner.n
+
+    @property
+    def dtype(self):
+        return self.inner.dtype
+
+    @property
+    def kind(self) -> str:
+        return self.inner.kind
+
+    def matvec(self, x):
+        return _forward_matvec(x, self.inner)
+
+    def rmatvec(self, y):
+        return self.inner.rmatvec(y)
+
+    def row_sums(self):
+        return self.matvec(jnp.ones(self.n, self.dtype))
+
+
+def _forward_ready(operator):
+    """The operator, wrapped where it has no forward-mode rule of its own."""
+    return _ForwardOperator(operator) if getattr(operator, "kind", "dense") == "tiled" else operator
+
+
+# ----------------------------------------------------------------------------- results
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class FitResult:
+    """What a fit found; the attributes `report.fit_summary` and `write_fit_json` read.
+
+    message:       how the solver ended ("converged in N steps" or the solver's reason)
+    reflectance:   material -> fitted reflectance (free materials, in the order asked)
+    start:         material -> starting value
+    std_error:     material, and 'scale <light>' for fitted light scales -> standard
+                   error (see the module docstring)
+    light_scale:   light name -> fitted scale (empty unless scales were fitted)
+    rms_residual:  lux, root mean square of model - measured over the readings
+    residuals:     sensor name -> model - measured, lux
+    warnings:      unseen materials, ill-conditioning, a non-converged solve, ...
+    seconds:       'prepare' (0 when handed a Prepared), 'fit' (compilation included
+                   on first use), 'total'
+    steps:         solver steps taken
+    converged:     the solver reported success
+    parameter_names, covariance: the p unknowns and their (p, p) covariance
+    jacobian:      (m, p) d(weighted residual)/d(parameter) at the optimum
+    measured, model: (m,) readings and model values at the optimum, lux
+    sensor_names:  (m,) the sensors with readings, in scene order
+    """
+
+    message: str
+    reflectance: dict[str, float]
+    start: dict[str, float]
+    std_error: dict[str, float]
+    light_scale: dict[str, float]
+    rms_residual: float
+    residuals: dict[str, float]
+    warnings: list[str]
+    seconds: dict[str, float]
+    steps: int
+    converged: bool
+    solver: str
+    parameter_names: tuple[str, ...]
+    covariance: Float[NDArray, "p p"]
+    jacobian: Float[NDArray, "m p"]
+    measured: Float[NDArray, " m"]
+    model: Float[NDArray, " m"]
+    sensor_names: tuple[str, ...]
+
+    def summary(self) -> dict:
+        """The JSON of `nishita-jax fit --json` (contract keys first)."""
+        return {
+            "reflectance": dict(self.reflectance),
+            "rms_residual": float(self.rms_residual),
+            "seconds": dict(self.seconds),
+            "std_error": dict(self.std_error),
+            "start": dict(self.start),
+            "light_scale": dict(self.light_scale),
+            "residuals": dict(self.residuals),
+            "warnings": list(self.warnings),
+            "steps": int(self.steps),
+            "converged": bool(self.converged),
+            "message": self.message,
+            "solver": self.solver,
+            "readings": int(len(self.measured)),
+            "correlation": _correlation(self.covariance).tolist(),
+            "parameters": list(self.parameter_names),
+        }
+
+
+def _correlation(cov: NDArray) -> NDArray:
+    d = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    ok = d > 0
+    outer = np.outer(np.where(ok, d, 1.0), np.where(ok, d, 1.0))
+    return np.where(np.outer(ok, ok), cov / outer, np.eye(len(d)))
+
+
+# ----------------------------------------------------------------------------- inputs
+
+
+def _readings(prepared: Prepared, measured) -> tuple[NDArray, NDArray, tuple[str, ...]]:
+    """(sensor indices, readings, unique names) of the sensors that have a reading."""
+    sensors = prepared.scene.sensors
+    if measured is None:
+        values = [s.measured for s in sensors]
+    elif isinstance(measured, Mapping):
+        names = [s.name for s in sensors]
+        for key in measured:
+            if key not in names:
+                raise SceneError(f"sensor[*].measured: no sensor named {key!r}")
+            if names.count(key) > 1:
+                raise SceneError(f"sensor[*].measured: sensor name {key!r} is not unique; give the readings as a list")
+        values = [measured.get(n) for n in names]
+    else:
+        values = list(measured)
+        if len(values) != len(sensors):
+            raise SceneError(f"sensor[*].measured: {len(values)} readings given for {len(sensors)} sensors")
+    index = [k for k, v in enumerate(values) if v is not None]
+    m = np.array([float(values[k]) for k in index], dtype=np.float64)
+    if not np.all(np.isfinite(m)) or np.any(m < 0):
+        raise SceneError("sensor[*].measured: readings must be finite and >= 0 lux")
+    raw = [sensors[k].name for k in index]
+    seen = collections.Counter(raw)
+    names = tuple(n if seen[n] == 1 else f"{n} [sensor {k}]" for n, k in zip(raw, index))
+    return np.asarray(index, dtype=np.int64), m, names
+
+
+def _scale_map(n_lights: int, light_scale) -> tuple[NDArray, tuple[str, ...]]:
+    if light_scale in (False, None):
+        return np.zeros((n_lights, 0)), ()
+    if light_scale is True or light_scale == "per-light":
+        return np.eye(n_lights), tuple(f"light[{k}]" for k in range(n_lights))
+    if light_scale == "common":
+        return np.ones((n_lights, 1 if n_lights else 0)), ("all lights",) if n_lights else ()
+    raise FitError(f"light_scale must be True, False, 'per-light' or 'common', got {light_scale!r}")
+
+
+def _solver(name: str, rtol: float, atol: float):
+    if name == "levenberg-marquardt":
+        return optx.LevenbergMarquardt(rtol=rtol, atol=atol)
+    if name == "gauss-newton":
+        return optx.GaussNewton(rtol=rtol, atol=atol)
+    raise FitError(f"solver must be one of {', '.join(SOLVERS)}, got {name!r}")
+
+
+# ----------------------------------------------------------------------------- fit
+
+
+def fit(
+    prepared_or_scene: Prepared | Scene,
+    *,
+    free: Sequence[str] | None = None,
+    light_scale: bool | str | None = None,
+    solver: str = "levenberg-marquardt",
+    rtol: float = 1e-8,
+    atol: float = 1e-8,
+    max_steps: int = 256,
+    measured: Mapping[str, float] | Sequence[float | None] | None = None,
+    start: Mapping[str, float] | None = None,
+    weights: str = "absolute",
+    method=None,
+) -> FitResult:
+    """Fit the free materials' reflectances (and optionally light scales) to meter readings.
+
+    prepared_or_scene: a `Scene` (prepared here, timed as 'prepare') or a `Prepared`
+    free:        materials to fit (default ``scene.fit.free``); the others keep
+                 their ``[materials]`` values
+    light_scale: also fit a factor on each light's output: True / "per-light"
+                 (one per light), "common" (one for all), False; default
+                 ``scene.fit.light_scale``
+    solver:      "levenberg-marquardt" or "gauss-newton" (optimistix)
+    rtol, atol:  the solver's step tolerances, on logit(rho) and log(scale)
+    max_steps:   the solver's step limit (not converged: a warning, not an error)
+    measured:    readings to use instead of the sensors' ``measured``: a dict
+                 sensor name -> lux, or one value (or None) per sensor
+    start:       starting reflectances instead of the ``[materials]`` values
+    weights:     "absolute" (every reading counts alike, in lux) or "relative"
+                 (residuals divided by the reading: meter error in per cent)
+    method:      the interreflection method (default from ``scene.solve``)
+
+    Raises `SceneError` naming ``fit.free`` when nothing is free or a name is
+    unknown, and ``sensor[*].measured`` when there are fewer readings than unknowns.
+    """
+    t_start = time.perf_counter()
+    if isinstance(prepared_or_scene, Scene):
+        scene = prepared_or_scene
+        free_names = tuple(scene.fit.free if free is None else free)
+        _check_free(scene, free_names)
+        # a material of reflectance 0 is not meshed (mesh.py): prepare with a start above 0
+        zero = {m: 0.5 for m in free_names if scene.materials.get(m, 0.0) <= 0.0 and (start or {}).get(m) is None}
+        prepared = prepare(scene.with_reflectances(zero) if zero else scene)
+        prep_seconds = time.perf_counter() - t_start
+    elif isinstance(prepared_or_scene, Prepared):
+        prepared = prepared_or_scene
+        scene = prepared.scene
+        free_names = tuple(scene.fit.free if free is None else free)
+        _check_free(scene, free_names)
+        zero = {}
+        prep_seconds = 0.0
+    else:
+        raise FitError(f"fit needs a Scene or a pipeline.Prepared, got {type(prepared_or_scene).__name__}")
+    t_fit = time.perf_counter()
+    light_scale = scene.fit.light_scale if light_scale is None else light_scale
+    if weights not in ("absolute", "relative"):
+        raise FitError(f"weights must be 'absolute' or 'relative', got {weights!r}")
+    if not isinstance(max_steps, int) or max_steps < 1:
+        raise FitError(f"max_steps must be a positive integer, got {max_steps!r}")
+    solver_obj = _solver(solver, float(rtol), float(atol))
+    method = method_for(scene) if method is None else method
+
+    sensor_index, readings, sensor_names = _readings(prepared, measured)
+    scale_map, scale_names = _scale_map(len(scene.lights), light_scale)
+    names = tuple(free_names) + tuple(f"scale {n}" for n in scale_names)
+    if len(readings) < len(names):
+        raise SceneError(
+            f"sensor[*].measured: {len(readings)} sensor readings for {len(names)} unknowns "
+            f"({', '.join(names)}); give at least as many readings as unknowns"
+        )
+    if weights == "relative" and np.any(readings <= 0):
+        raise SceneError("sensor[*].measured: relative weights need every reading above 0 lux")
+
+    starts = {m: float((start or {}).get(m, scene.materials[m])) for m in free_names}
+    for m, v in starts.items():
+        if not (math.isfinite(v) and 0.0 <= v < 1.0):
+            raise FitError(f"start: reflectance of {m!r} must be in [0, 1), got {v!r}")
+    warnings: list[str] = [f"{m}: start 0 is not meshed; prepared and started at 0.5" for m in zero]
+    starts.update(zero)
+
+    mat_index = {m: k for k, m in enumerate(prepared.material_names)}
+    missing = [m for m in free_names if m not in mat_index]
+    if missing:
+        raise SceneError(f"fit.free: {', '.join(missing)} not among the prepared materials ({', '.join(prepared.material_names)})")
+    carried = np.unique(np.asarray(prepared.mesh.material))
+    for m in free_names:
+        if mat_index[m] not in carried:
+            warnings.append(f"{m}: no mesh point carries it (a face of reflectance 0 is not meshed, and a material "
+                            "may be on no surface); prepare the scene with a start above 0 to fit it")
+    dtype = prepared.arrays.direct_targets.dtype
+    base = prepared.reflectance_vector()
+    n_sensors = prepared.targets.n_sensors
+    row_weight = 1.0 / readings if weights == "relative" else np.ones_like(readings)
+    all_readings = np.zeros(n_sensors)
+    all_readings[sensor_index] = readings
+    all_weights = np.zeros(n_sensors)
+    all_weights[sensor_index] = row_weight
+    args = _FitArgs(
+        arrays=prepared.arrays,
+        operator=_forward_ready(prepared.operator),
+        base_rho=jnp.asarray(base, dtype),
+        free_index=jnp.asarray([mat_index[m] for m in free_names], jnp.int32),
+        scale_map=jnp.asarray(scale_map, dtype),
+        # every sensor is a row, weight 0 where there is no reading: another set of
+        # readings on the same scene keeps the shapes and reuses the compiled fit
+        measured=jnp.asarray(all_readings, dtype),
+        weight=jnp.asarray(all_weights, dtype),
+    )
+    rho0 = np.clip(np.array([starts[m] for m in free_names]), _EDGE, 1.0 - _EDGE)
+    y0 = (jnp.asarray(np.log(rho0) - np.log1p(-rho0), dtype), jnp.zeros(scale_map.shape[1], dtype))
+
+    out = _fit_kernel(y0, args, solver_obj, method, int(max_steps))
+    rho_fit = np.asarray(out["rho"], np.float64)
+    c_fit = np.asarray(out["scale"], np.float64)
+    values = np.asarray(out["values"], np.float64)[sensor_index]
+    J = np.asarray(out["jac"], np.float64)[sensor_index]
+    steps = int(np.asarray(out["steps"]))
+    converged = bool(np.asarray(out["result"] == optx.RESULTS.successful))
+    if converged:
+        message = f"converged in {steps} steps ({solver})"
+    else:
+        message = f"not converged after {steps} steps ({solver}): {optx.RESULTS[out['result']]}"
+        warnings.append(message)
+    inter = _interreflection_message(out["inter_result"])
+    if inter:
+        warnings.append(f"interreflection at the optimum: {inter}")
+    if not (np.all(np.isfinite(values)) and np.all(np.isfinite(J)) and np.all(np.isfinite(rho_fit)) and np.all(np.isfinite(c_fit))):
+        raise FloatingPointError("the fit produced non-finite values; this is a bug, please report it")
+
+    resid = values - readings
+    weighted = row_weight * resid
+    values_p = np.concatenate([rho_fit, c_fit])
+    cov, std, more = _uncertainty(J, weighted, names, values_p, len(free_names), row_weight * readings)
+    warnings.extend(more)
+    fit_seconds = time.perf_counter() - t_fit
+    light_names = prepared.light_names
+    scale_out: dict[str, float] = {}
+    if scale_names == ("all lights",):
+        scale_out = {n: float(c_fit[0]) for n in light_names}
+        shared = std.pop("scale all lights")
+        std.update({f"scale {n}": shared for n in light_names})
+    else:
+        scale_out = {light_names[k]: float(c_fit[k]) for k in range(len(scale_names))}
+    return FitResult(
+        message=message,
+        reflectance={m: float(r) for m, r in zip(free_names, rho_fit)},
+        start={m: float(starts[m]) for m in free_names},
+        std_error=std,
+        light_scale=scale_out,
+        rms_residual=float(np.sqrt(np.mean(resid**2))),
+        residuals={n: float(r) for n, r in zip(sensor_names, resid)},
+        warnings=warnings,
+        seconds={"prepare": prep_seconds, "fit": fit_seconds, "total": prep_seconds + fit_seconds},
+        steps=steps,
+        converged=converged,
+        solver=solver,
+        parameter_names=names,
+        covariance=cov,
+        jacobian=J,
+        measured=readings,
+        model=values,
+        sensor_names=sensor_names,
+    )
+
+
+def _check_free(scene: Scene, free: tuple[str, ...]) -> None:
+    if not free:
+        raise SceneError("fit.free: no free material; list the materials whose reflectance is unknown")
+    unknown = [m for m in free if m not in scene.materials]
+    if unknown:
+        raise SceneError(f"fit.free: unknown material {', '.join(map(repr, unknown))} (known: {', '.join(sorted(scene.materials))})")
+    if len(set(free)) != len(free):
+        raise SceneError("fit.free: lists a material twice")
+
+
+def _interreflection_message(result) -> str:
+    from .solve import RESULTS, result_name
+
+    if bool(np.asarray(result == RESULTS.successful)):
+        return ""
+    return f"{result_name(result)}: {RESULTS[result]}"
+
+
+def _uncertainty(J: NDArray, weighted_resid: NDArray, names: tuple[str, ...], values: NDArray, n_rho: int,
+                 weighted_readings: NDArray) -> tuple[NDArray, dict[str, float], list[str]]:
+    """cov = s^2 (J^T J)^-1 on the identifiable parameters; capped standard errors; warnings."""
+    m, p = J.shape
+    warnings: list[str] = []
+    cap = np.array([PRIOR_STD] * n_rho + list(values[n_rho:]))
+    col = np.linalg.norm(J, axis=0)
+    ref = np.linalg.norm(weighted_readings) if len(weighted_readings) else 1.0
+    # a reflectance spans [0, 1]; a scale about its value
+    span = np.array([1.0] * n_rho + list(values[n_rho:]))
+    seen = col * span > _UNSEEN_REL * max(ref, 1e-300)
+    for k in np.flatnonzero(~seen):
+        what = "no sensor sees it (directly or by interreflection)"
+        warnings.append(f"{names[k]}: {what}; its value is not determined and stays at the start")
+    dof = m - p
+    rss = float(weighted_resid @ weighted_resid)
+    s2 = rss / dof if dof > 0 else 0.0
+    if dof <= 0:
+        warnings.append(
+            f"as many readings as unknowns ({m}): no residual is left to estimate the noise; "
+            "standard errors are not determined"
+        )
+    cov = np.zeros((p, p))
+    undetermined = ~seen | (dof <= 0)
+    idx = np.flatnonzero(seen)
+    if len(idx):
+        Js = J[:, idx] / col[idx]
+        _, sv, vt = np.linalg.svd(Js, full_matrices=False)
+        cond = sv[0] / sv[-1] if sv[-1] > 0 else np.inf
+        if cond > _ILL_COND:
+            weak = vt[-1]
+            involved = [names[idx[k]] for k in np.flatnonzero(np.abs(weak) > 0.2)]
+            kind = "singular" if cond > _SINGULAR_COND else "ill-conditioned"
+            verb = "cannot separate" if kind == "singular" else "barely separate"
+            warnings.append(
+                f"J^T J is {kind} (condition number of the scaled Jacobian {cond:.3g}): the readings {verb} "
+                f"{', '.join(involved)}; their standard errors are large or not determined"
+            )
+        good = sv > sv[0] / _SINGULAR_COND
+        inv = (vt[good].T / sv[good] ** 2) @ vt[good]
+        sub = s2 * inv / np.outer(col[idx], col[idx])
+        cov[np.ix_(idx, idx)] = sub
+        null = vt[~good]
+        if len(null):
+            undetermined[idx[np.any(np.abs(null) > 1e-3, axis=0)]] = True
+    std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    # a reflectance's error is never worse than knowing only that it lies in [0, 1]
+    std = np.where(np.arange(p) < n_rho, np.minimum(std, cap), std)
+    std = np.where(undetermined | ~np.isfinite(std), cap, std)
+    return cov, {n: float(s) for n, s in zip(names, std)}, warnings
+
+
+def fit_scene(scene: Scene) -> FitResult:
+    """`fit` with the scene's own settings: what ``nishita-jax fit`` runs."""
+    return fit(scene)
+
+
+# ----------------------------------------------------------------------------- gradients
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SensorJacobian:
+    """Sensor illuminance and its derivatives, all in lux.
+
+    values:      (S,) total illuminance at each sensor
+    reflectance: (S, M) dE_s / d rho_m, materials in `material_names` order
+    light_scale: (S, L) dE_s / d c_l (equal to each light's share of E_s)
+    """
+
+    sensor_names: tuple[str, ...]
+    material_names: tuple[str, ...]
+    light_names: tuple[str, ...]
+    values: Float[NDArray, " S"]
+    reflectance: Float[NDArray, "S M"]
+    light_scale: Float[NDArray, "S L"]
+
+
+def _sensor_values(method, rho, scale, arrays, operator, n_sensors: int):
+    _, _, d, i, _ = illuminance_model(arrays, operator, rho, scale, method)
+    return (d + i)[:n_sensors]
+
+
+@eqx.filter_jit
+def _jacobian_kernel(rho, scale, arrays, operator, method, n_sensors: int, mode: str):
+    _TRACES["jacobian"] += 1
+    f = partial(_sensor_values, method)
+    if mode == "fwd":
+        v, (j_rho, j_scale) = _value_and_jacobian(lambda r, s: f(r, s, arrays, operator, n_sensors), rho, scale)
+        return v, j_rho, j_scale
+    j_rho, j_scale = jax.jacrev(f, argnums=(0, 1))(rho, scale, arrays, operator, n_sensors)
+    return f(rho, scale, arrays, operator, n_sensors), j_rho, j_scale
+
+
+def sensor_jacobian(
+    prepared: Prepared,
+    reflectance: Mapping[str, float] | None = None,
+    light_scale: Sequence[float] | None = None,
+    *,
+    method=None,
+    mode: str = "fwd",
+) -> SensorJacobian:
+    """dE/drho and dE/dscale at every sensor, by autodiff through the interreflection.
+
+    reflectance: overrides of the scene's materials; light_scale: (L,) factors
+    (default 1); method: default from the scene; mode: "fwd" (default: M + L
+    directions through the solve together) or "rev" (one backward pass per
+    sensor; through the bounce series it keeps every bounce, so it is slower).
+    """
+    scene = prepared.scene
+    method = method_for(scene) if method is None else method
+    if mode not in ("fwd", "rev"):
+        raise FitError(f"mode must be 'fwd' or 'rev', got {mode!r}")
+    operator = _forward_ready(prepared.operator) if mode == "fwd" else prepared.operator
+    dtype = prepared.arrays.direct_targets.dtype
+    rho = jnp.asarray(prepared.reflectance_vector(dict(reflectance or {})), dtype)
+    n_lights = len(scene.lights)
+    scale = jnp.ones(n_lights, dtype) if light_scale is None else jnp.asarray(light_scale, dtype)
+    if scale.shape != (n_lights,):
+        raise FitError(f"light_scale must have one value per light ({n_lights}), got shape {scale.shape}")
+    n_s = prepared.targets.n_sensors
+    v, jr, js = _jacobian_kernel(rho, scale, prepared.arrays, operator, method, n_s, mode)
+    return SensorJacobian(
+        sensor_names=prepared.targets.names[:n_s],
+        material_names=prepared.material_names,
+        light_names=prepared.light_names,
+        values=np.asarray(v, np.float64),
+        reflectance=np.asarray(jr, np.float64),
+        light_scale=np.asarray(js, np.float64),
+    )

@@ -1,0 +1,39 @@
+"""The notebooks run top to bottom (small settings: NISHITA_NOTEBOOK_SMALL=1) without an error."""
+
+import os
+
+import pytest
+
+nbformat = pytest.importorskip("nbformat")
+nbclient = pytest.importorskip("nbclient")
+
+NOTEBOOKS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "notebooks")
+NAMES = ["01-computer-room-fig5.ipynb", "02-fit-meter-readings.ipynb", "03-batch-solves.ipynb"]
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_notebook_runs_top_to_bottom(name, monkeypatch):
+    nb = nbformat.read(os.path.join(NOTEBOOKS, name), as_version=4)
+    # shipped without outputs, so that a diff shows only what changed in the code
+    for cell in nb.cells:
+        if cell.cell_type == "code":
+            assert cell.outputs == [] and cell.execution_count is None, name
+    monkeypatch.setenv("NISHITA_NOTEBOOK_SMALL", "1")
+    client = nbclient.NotebookClient(nb, kernel_name="python3", timeout=240, resources={"metadata": {"path": NOTEBOOKS}})
+    client.execute()
+    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"]
+    assert not errors, errors
+    text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.outputs)
+    assert "Traceback" not in text
+
+
+def test_the_generator_wrote_these_notebooks():
+    """notebooks/make_notebooks.py is the source: the .ipynb files must be what it writes."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("make_notebooks", os.path.join(NOTEBOOKS, "make_notebooks.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    for name, cells in zip(NAMES, (mod.FIG5, mod.FIT, mod.BATCH)):
+        nb = nbformat.read(os.path.join(NOTEBOOKS, name), as_version=4)
+        assert [c.source for c in nb.cells] == [c.source for c in cells], name
