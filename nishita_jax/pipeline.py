@@ -81,7 +81,7 @@ def method_for(scene: Scene):
 
 def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bool = False, dtype=None) -> Prepared:
     """All the geometry-only work for `scene` (see the module docstring)."""
-    from .formfactor import make_operator
+    from .formfactor import make_operator, mesh_positions
     from .mesh import build_mesh
     from .shadows import direct_illuminance
     from .visibility import Occluders, PackedVisibility, visibility_matrix
@@ -101,10 +101,14 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
     stats["mesh"] = dict(mesh.stats)
     lap("mesh")
 
+    # Every mesh quantity (E0, v_ij, form factors) is evaluated at the area
+    # centroid of what the point stands for, not at its node: a node on a room
+    # edge lies in the adjacent wall's plane and would see only half the room.
+    positions = mesh_positions(mesh)
     occluder_polys = [s.polyhedron for s in scene.solids]
     shadows = scene.solve.shadows
     mesh_owner = _owner_of_points(scene, mesh.surface)
-    direct_mesh = direct_illuminance(mesh.points, mesh.normals, scene.lights, occluder_polys, owner=mesh_owner,
+    direct_mesh = direct_illuminance(positions, mesh.normals, scene.lights, occluder_polys, owner=mesh_owner,
                                      length_scale=scale, shadows=shadows)
     targets = scene_targets(scene)
     target_face, target_owner, covered = targets_on_faces(scene, mesh, targets)
@@ -115,23 +119,21 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
 
     occluders = Occluders(occluder_polys)
     if shadows:
-        vis = visibility_matrix(occluders, mesh.points, mesh.normals, length_scale=scale)
+        vis = visibility_matrix(occluders, positions, mesh.normals, length_scale=scale)
     else:
-        vis = PackedVisibility.all_ones(mesh.n) if hasattr(PackedVisibility, "all_ones") else visibility_matrix(
-            Occluders([]), mesh.points, mesh.normals, length_scale=scale)
+        vis = PackedVisibility.all_ones(mesh.n)
     stats["visibility"] = getattr(vis, "stats", {})
     lap("visibility")
 
     operator = make_operator(mesh, vis, dtype=dtype)
     operator_unshadowed = None
     if unshadowed_operator:
-        free = visibility_matrix(Occluders([]), mesh.points, mesh.normals, length_scale=scale)
-        operator_unshadowed = make_operator(mesh, free, dtype=dtype)
+        operator_unshadowed = make_operator(mesh, PackedVisibility.all_ones(mesh.n), dtype=dtype)
     stats["form_factors"] = getattr(operator, "stats", {})
     lap("form_factors")
 
     T = len(targets.points)
-    idx, w, gather_targets, rows = target_weights(mesh, targets, target_face, covered, occluders, length_scale=scale, shadows=shadows)
+    idx, w, gather_targets, rows = target_weights(mesh, positions, targets, target_face, covered, occluders, length_scale=scale, shadows=shadows)
     on_face = target_face >= 0
     stats["targets"] = {"on_meshed_faces": int(on_face.sum()), "gathered": int(len(gather_targets))}
     lap("sensors")

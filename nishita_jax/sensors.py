@@ -109,7 +109,7 @@ def global_face(scene: Scene, surface: int, face: int) -> int:
     return int(face_offsets(scene)[surface] + face)
 
 
-def target_weights(mesh, targets: Targets, target_face: NDArray, covered: NDArray, occluders, *, length_scale: float,
+def target_weights(mesh, positions: Float[NDArray, "n 3"], targets: Targets, target_face: NDArray, covered: NDArray, occluders, *, length_scale: float,
                    shadows: bool = True):
     """The two linear maps from mesh values to target indirect illuminance.
 
@@ -131,7 +131,7 @@ def target_weights(mesh, targets: Targets, target_face: NDArray, covered: NDArra
     gather_targets = np.nonzero(~on_face)[0]
     if len(gather_targets) and mesh.n:
         if shadows:
-            visible = visibility_to_points(occluders, targets.points[gather_targets], mesh.points, mesh.normals,
+            visible = visibility_to_points(occluders, targets.points[gather_targets], positions, mesh.normals,
                                            length_scale=length_scale)
         else:
             visible = np.ones((len(gather_targets), mesh.n), dtype=bool)
