@@ -36,6 +36,7 @@ from typing import Any
 
 import equinox as eqx
 import jax
+from jax.custom_batching import custom_vmap
 import jax.numpy as jnp
 import lineax as lx
 
@@ -163,6 +164,19 @@ def _max_norm(x: Array) -> Array:
     return jnp.max(jnp.abs(x), initial=0.0)
 
 
+@custom_vmap
+def _all_members(flag: Array) -> Array:
+    return flag
+
+
+@_all_members.def_vmap
+def _all_members_rule(axis_size, in_batched, flag):
+    # Under vmap (batch solves) a per-member predicate would turn lax.cond into a
+    # select that runs every bounce for every member and broadcasts G to (B, n, n);
+    # skip only once all members are done, the others keeping their carry.
+    return (jnp.all(flag) if in_batched[0] else flag), False
+
+
 def _series(operator, rho, e0, method: Series, return_bounces: bool):
     auto = method.bounces is None
     length = method.max_bounces if auto else method.bounces
@@ -190,11 +204,18 @@ def _series(operator, rho, e0, method: Series, return_bounces: bool):
             done = ~finite
         return (e, total, a, done, used + 1, streak, result), e
 
+    def masked_bounce(carry):
+        # members of a vmapped batch that are already done keep their carry
+        new, e = bounce(carry)
+        keep = carry[3]
+        new = jax.tree_util.tree_map(lambda old, nw: jnp.where(keep, old, nw), carry, new)
+        return new, jnp.where(keep, jnp.zeros_like(e), e)
+
     def skip(carry):
         return carry, jnp.zeros_like(e0)
 
     def step(carry, _):
-        carry, e = jax.lax.cond(carry[3], skip, bounce, carry)
+        carry, e = jax.lax.cond(_all_members(carry[3]), skip, masked_bounce, carry)
         return carry, (e if return_bounces else None)
 
     carry, per_bounce = jax.lax.scan(step, init, None, length=length)
