@@ -13,7 +13,11 @@ import jax as _jax
 if _os.environ.get("NISHITA_JAX_X64", "1") != "0":
     _jax.config.update("jax_enable_x64", True)
 
+from .batch import BatchResult, solve_batch
+from .fit import FitResult, fit, fit_scene, sensor_jacobian
+from .formfactor import DenseFormFactors, TiledFormFactors, gather_matrix, make_operator, mesh_positions
 from .geometry import ConvexPolyhedron, GeometryError, box_polyhedron, hull_polyhedron
+from .ies import IESError, Photometry, load_ies, parse_ies
 from .mesh import FaceGrid, Mesh, build_mesh, default_width, interpolation_weights
 from .pipeline import Prepared, Result, evaluate, illuminance_model, prepare, render_scene, solve_scene
 from .scene import (
@@ -35,12 +39,36 @@ from .scene import (
 )
 from .scenefile import load_scene, loads_scene, scene_from_dict, scene_to_dict
 from .shadows import DirectResult, direct_illuminance
-from .solve import InterreflectionSolution, LinearSolve, Series, solve_interreflection
+from .sensors import Targets, scene_targets
+from .solve import RESULTS, InterreflectionSolution, LinearSolve, Series, result_name, solve_interreflection
+from .visibility import Occluders, PackedVisibility, visibility_matrix
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "RESULTS",
     "AreaLight",
+    "BatchResult",
+    "DenseFormFactors",
+    "FitResult",
+    "IESError",
+    "Occluders",
+    "PackedVisibility",
+    "Photometry",
+    "Targets",
+    "TiledFormFactors",
+    "fit",
+    "fit_scene",
+    "gather_matrix",
+    "load_ies",
+    "make_operator",
+    "mesh_positions",
+    "parse_ies",
+    "result_name",
+    "scene_targets",
+    "sensor_jacobian",
+    "solve_batch",
+    "visibility_matrix",
     "Camera",
     "ConvexPolyhedron",
     "DirectResult",
