@@ -242,7 +242,8 @@ class Result:
             "scene": self.scene.name,
             "mesh_points": self.mesh_points,
             "mesh_width": float(self.prepared.mesh.width),
-            "bounces": int(self.bounces),
+            # a linear solve sums all bounces: there is no count to report
+            "bounces": int(self.bounces) if self.bounces >= 0 else "all",
             "method": self.method,
             "result": self.result_code,
             "form_factors": self.operator_kind,

@@ -80,7 +80,7 @@ def _bytes(b: float) -> str:
 def solve_summary(result) -> str:
     lines = [f"scene: {result.scene.name or '(unnamed)'}"]
     lines.append(
-        f"mesh points: {result.mesh_points}; bounces: {result.bounces} ({result.method}); "
+        f"mesh points: {result.mesh_points}; bounces: {result.bounces if result.bounces >= 0 else 'all'} ({result.method}); "
         f"form factors: {result.operator_kind}"
     )
     lines.append("seconds: " + ", ".join(f"{k} {v:.3f}" for k, v in result.seconds.items()))
