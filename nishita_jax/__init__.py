@@ -14,7 +14,7 @@ if _os.environ.get("NISHITA_JAX_X64", "1") != "0":
     _jax.config.update("jax_enable_x64", True)
 
 from .batch import BatchResult, solve_batch
-from .fit import FitResult, fit, fit_scene, sensor_jacobian
+from .fit import FitResult, fit_scene, sensor_jacobian
 from .formfactor import DenseFormFactors, TiledFormFactors, gather_matrix, make_operator, mesh_positions
 from .geometry import ConvexPolyhedron, GeometryError, box_polyhedron, hull_polyhedron
 from .ies import IESError, Photometry, load_ies, parse_ies
@@ -57,7 +57,6 @@ __all__ = [
     "Photometry",
     "Targets",
     "TiledFormFactors",
-    "fit",
     "fit_scene",
     "gather_matrix",
     "load_ies",
