@@ -123,7 +123,7 @@ def cmd_render(args) -> int:
     scene = _load(args)
     from .pipeline import render_scene
 
-    picture = render_scene(scene, view=args.view, samples=args.samples)
+    picture = render_scene(scene, view=args.view, samples=args.samples, isolux=args.isolux)
     from .pictures import write_image
 
     write_image(args.output, picture, args.view)
@@ -188,6 +188,7 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--exr", metavar="FILE", help="also write the physical values (cd/m², lux, face id, depth) as EXR")
     q.add_argument("--view", choices=("luminance", "illuminance", "panels"), default="luminance")
     q.add_argument("--samples", type=int, metavar="N", help="samples per pixel (default: the scene's [camera] samples)")
+    q.add_argument("--isolux", action="store_true", help="draw isolux lines on the illuminance and panels views")
     q.set_defaults(func=cmd_render)
 
     q = sub.add_parser("fit", help="fit the free reflectances to the sensors' measured values")

@@ -463,7 +463,7 @@ def _field(picture: Any, name: str) -> Any:
     return picture[name] if isinstance(picture, Mapping) else getattr(picture, name)
 
 
-def compose(picture: Any, view: str, *, log: bool = True) -> tuple[Float[NDArray, "Hp Wp 3"], dict]:
+def compose(picture: Any, view: str, *, log: bool = True, isolux: bool = False) -> tuple[Float[NDArray, "Hp Wp 3"], dict]:
     """The RGB image of a view of a `render.Picture` (or a dict of its arrays), and its scale.
 
     "luminance": `tonemap`; "illuminance": `false_colour` with legend on an
@@ -476,14 +476,14 @@ def compose(picture: Any, view: str, *, log: bool = True) -> tuple[Float[NDArray
     if view == "illuminance":
         e = _field(picture, "illuminance")
         vmin, vmax = auto_scale(e, log=log)
-        return false_colour(e, vmin=vmin, vmax=vmax, log=log), {"kind": "false colour", "vmin": vmin, "vmax": vmax, "log": log}
+        return false_colour(e, vmin=vmin, vmax=vmax, log=log, isolux=isolux), {"kind": "false colour", "vmin": vmin, "vmax": vmax, "log": log}
     if view == "panels":
         free = _field(picture, "unshadowed")
         if free is None:
             raise PictureError("view 'panels' needs the unshadowed illuminance: render with indirect_unshadowed")
         four = [_field(picture, "illuminance"), _field(picture, "direct"), free, _field(picture, "indirect")]
         vmin, vmax = auto_scale(four, log=log)
-        return panels(*four, vmin=vmin, vmax=vmax, log=log), {"kind": "false colour", "vmin": vmin, "vmax": vmax, "log": log}
+        return panels(*four, vmin=vmin, vmax=vmax, log=log, isolux=isolux), {"kind": "false colour", "vmin": vmin, "vmax": vmax, "log": log}
     raise PictureError(f"unknown view {view!r}: use luminance, illuminance or panels")
 
 

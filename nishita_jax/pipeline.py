@@ -304,7 +304,7 @@ def solve_scene(scene: Scene, **kwargs) -> Result:
     return evaluate(prepare(scene, **kwargs))
 
 
-def render_scene(scene: Scene, *, view: str = "luminance", samples: int | None = None):
+def render_scene(scene: Scene, *, view: str = "luminance", samples: int | None = None, isolux: bool = False):
     from .render import render
 
     if scene.camera is None:
@@ -317,4 +317,5 @@ def render_scene(scene: Scene, *, view: str = "luminance", samples: int | None =
     if view == "panels":
         alt = dataclasses.replace(prepared, operator=prepared.operator_unshadowed)
         unshadowed = evaluate(alt).mesh_indirect
-    return render(scene, prepared.mesh, result.mesh_indirect, view=view, samples=samples, indirect_unshadowed=unshadowed)
+    return render(scene, prepared.mesh, result.mesh_indirect, view=view, samples=samples, indirect_unshadowed=unshadowed,
+                  isolux=isolux)

@@ -502,6 +502,7 @@ def render(
     indirect_unshadowed: Float[NDArray, " n"] | None = None,
     lookup: Any = None,
     chunk: int = DEFAULT_CHUNK,
+    isolux: bool = False,
 ) -> Picture:
     """Render the scene's camera view.
 
@@ -626,7 +627,7 @@ def render(
     )
     from . import pictures
 
-    rgb, scale = pictures.compose(fields, view)
+    rgb, scale = pictures.compose(fields, view, isolux=isolux)
     seconds["compose"] = time.perf_counter() - t0
     seconds["total"] = time.perf_counter() - t_start
     metadata = {

@@ -117,3 +117,21 @@ def test_console_script_exit_status(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip() == "nishita-jax: error: light[0].position: must have 3 coordinates"
     assert "Traceback" not in proc.stderr
+
+
+def test_render_writes_png_and_exr(small, tmp_path):
+    with_camera = tmp_path / "cam.toml"
+    with_camera.write_text(SMALL + '\n[camera]\neye = [2.8, 0.2, 1.5]\ntarget = [1, 1.5, 0.5]\nwidth = 32\nheight = 24\nsamples = 1\n')
+    png, exr = tmp_path / "v.png", tmp_path / "v.exr"
+    assert main(["render", str(with_camera), "-o", str(png), "--exr", str(exr), "--view", "illuminance", "--isolux"]) == 0
+    import OpenImageIO as oiio
+
+    image = oiio.ImageInput.open(str(exr))
+    spec = image.spec()
+    image.close()
+    assert (spec.width, spec.height) == (32, 24)
+    assert {"illuminance", "direct", "indirect", "luminance", "depth", "face_id"} <= set(spec.channelnames)
+    assert png.stat().st_size > 0
+    # a scene without a camera is refused before any work
+    assert main(["render", str(small), "-o", str(tmp_path / "none.png")]) == 2
+    assert not (tmp_path / "none.png").exists()
