@@ -174,6 +174,8 @@ class DirectResult:
     penumbra: Int[NDArray, " L"]
     skipped: Int[NDArray, " L"]
     seconds: Float[NDArray, " L"]
+    #: (N,) bool: the point took the exact (clipping) path for at least one light
+    clipped: Bool[NDArray, " N"] | None = None
 
     @property
     def stats(self) -> dict:
@@ -191,6 +193,7 @@ class DirectResult:
             "penumbra": int(self.penumbra.sum()),
             "skipped": int(self.skipped.sum()),
             "settled_share": settled / work if work else 1.0,
+            "points_never_clipped_share": 1.0 - float(self.clipped.mean()) if self.clipped is not None and len(self.clipped) else 1.0,
             "seconds": float(self.seconds.sum()),
         }
 
@@ -854,6 +857,7 @@ def direct_illuminance(
     per_light = np.zeros((len(lights), n))
     counts = np.zeros((4, len(lights)), dtype=np.int64)
     seconds = np.zeros(len(lights))
+    clipped = np.zeros(n, dtype=bool)
     for li, light in enumerate(lights):
         clock = time.perf_counter()
         if not isinstance(light, (PointLight, IESPointLight, LinearLight, AreaLight, PolyhedronLight)):
@@ -865,6 +869,7 @@ def direct_illuminance(
             e, lit = free, free > 0.0
             umbra = exact = np.zeros(n, dtype=bool)
         per_light[li] = e
+        clipped |= exact
         counts[:, li] = [lit.sum(), umbra.sum(), exact.sum(), n - (free > 0.0).sum()]
         seconds[li] = time.perf_counter() - clock
     return DirectResult(
@@ -875,4 +880,5 @@ def direct_illuminance(
         penumbra=counts[2],
         skipped=counts[3],
         seconds=seconds,
+        clipped=clipped,
     )
