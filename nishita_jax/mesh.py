@@ -76,12 +76,13 @@ __all__ = [
     "face_offsets",
     "default_width",
     "build_mesh",
+    "interpolation_cells",
     "interpolation_weights",
     "mesh_face_of",
 ]
 
 #: `default_width` aims at about this many subsurfaces over all meshed faces.
-TARGET_CELLS = 2000
+TARGET_CELLS = 4000
 #: a width so small that the grids would hold more nodes than this is refused.
 MAX_NODES = 2_000_000
 #: mantissas of the readable widths `default_width` rounds to.
@@ -825,6 +826,40 @@ def _assemble(blocks: list[dict], grids: list[FaceGrid], material_names, width: 
 # --------------------------------------------------------------------------
 
 
+def interpolation_cells(
+    mesh: Mesh, face: Int[NDArray, " N"], points: Float[NDArray, "N 3"]
+) -> tuple[Int[NDArray, "N 4"], Float[NDArray, " N"], Float[NDArray, " N"]]:
+    """The subsurface of eq. (12) around each point and its alpha, beta of eq. (13).
+
+    Returns the point indices of nodes (i,j), (i+1,j), (i,j+1), (i+1,j+1),
+    -1 where a node carries no point (covered, dark), and alpha, beta.
+    """
+    face = np.asarray(face).astype(np.int64, copy=False).reshape(-1)
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(face) != len(points):
+        raise MeshError(f"interpolation_cells: {len(face)} faces for {len(points)} points")
+    if np.any((face < 0) | (face >= len(mesh.faces))):
+        raise MeshError(f"interpolation_cells: a face index is outside [0, {len(mesh.faces)})")
+    if not np.all(np.isfinite(points)):
+        raise MeshError("interpolation_cells: a point is not finite")
+    look = mesh._lookup
+    rel = points - look["origin"][face]
+    nu, nv = look["nu"][face], look["nv"][face]
+
+    def axis(t, n):
+        r = np.round(t)
+        t = np.where(np.abs(t - r) < 1e-9, r, t)
+        i = np.clip(np.floor(t), 0, n - 1).astype(np.int64)
+        return i, np.clip(t - i, 0.0, 1.0)
+
+    i, a = axis(np.einsum("nk,nk->n", rel, look["eu"][face]) / look["wu"][face], nu)
+    j, b = axis(np.einsum("nk,nk->n", rel, look["ev"][face]) / look["wv"][face], nv)
+    stride = nv + 1
+    base = look["offset"][face] + i * stride + j
+    flat = base[:, None] + np.stack([np.zeros_like(stride), stride, np.ones_like(stride), stride + 1], axis=1)
+    return look["nodes"][flat], a, b
+
+
 def interpolation_weights(
     mesh: Mesh, face: Int[NDArray, " N"], points: Float[NDArray, "N 3"]
 ) -> tuple[Int[NDArray, "N 4"], Float[NDArray, "N 4"]]:
@@ -842,28 +877,8 @@ def interpolation_weights(
     """
     face = np.asarray(face).astype(np.int64, copy=False).reshape(-1)
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    if len(face) != len(points):
-        raise MeshError(f"interpolation_weights: {len(face)} faces for {len(points)} points")
-    if np.any((face < 0) | (face >= len(mesh.faces))):
-        raise MeshError(f"interpolation_weights: a face index is outside [0, {len(mesh.faces)})")
-    if not np.all(np.isfinite(points)):
-        raise MeshError("interpolation_weights: a point is not finite")
+    idx, a, b = interpolation_cells(mesh, face, points)
     look = mesh._lookup
-    rel = points - look["origin"][face]
-    nu, nv = look["nu"][face], look["nv"][face]
-
-    def axis(t, n):
-        r = np.round(t)
-        t = np.where(np.abs(t - r) < 1e-9, r, t)
-        i = np.clip(np.floor(t), 0, n - 1).astype(np.int64)
-        return i, np.clip(t - i, 0.0, 1.0)
-
-    i, a = axis(np.einsum("nk,nk->n", rel, look["eu"][face]) / look["wu"][face], nu)
-    j, b = axis(np.einsum("nk,nk->n", rel, look["ev"][face]) / look["wv"][face], nv)
-    stride = nv + 1
-    base = look["offset"][face] + i * stride + j
-    flat = base[:, None] + np.stack([np.zeros_like(stride), stride, np.ones_like(stride), stride + 1], axis=1)
-    idx = look["nodes"][flat]
     w = np.stack([(1 - a) * (1 - b), a * (1 - b), (1 - a) * b, a * b], axis=1)
     w = np.where(idx >= 0, w, 0.0)
     total = w.sum(axis=1)

@@ -134,8 +134,7 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
 
     T = len(targets.points)
     idx, w, gather_targets, rows = target_weights(mesh, positions, targets, target_face, covered, occluders, length_scale=scale, shadows=shadows)
-    on_face = target_face >= 0
-    stats["targets"] = {"on_meshed_faces": int(on_face.sum()), "gathered": int(len(gather_targets))}
+    stats["targets"] = {"interpolated": int(T - len(gather_targets)), "gathered": int(len(gather_targets))}
     lap("sensors")
 
     material_names = tuple(mesh.material_names)

@@ -109,6 +109,19 @@ def global_face(scene: Scene, surface: int, face: int) -> int:
     return int(face_offsets(scene)[surface] + face)
 
 
+def _at_node(mesh, idx: NDArray) -> NDArray:
+    """idx (..., 4) point indices (-1: none): the point exists and stands at its own node."""
+    safe = np.maximum(idx, 0)
+    grids = mesh.faces
+    f = mesh.face[safe]
+    origin = np.array([g.origin for g in grids])[f]
+    eu = np.array([g.eu * g.wu for g in grids])[f]
+    ev = np.array([g.ev * g.wv for g in grids])[f]
+    node = origin + mesh.node[safe][..., :1] * eu + mesh.node[safe][..., 1:] * ev
+    size = np.array([max(g.wu, g.wv) for g in grids])[f]
+    return (idx >= 0) & (np.linalg.norm(mesh.points[safe] - node, axis=-1) <= 1e-6 * size)
+
+
 def target_weights(mesh, positions: Float[NDArray, "n 3"], targets: Targets, target_face: NDArray, covered: NDArray, occluders, *, length_scale: float,
                    shadows: bool = True):
     """The two linear maps from mesh values to target indirect illuminance.
@@ -119,13 +132,20 @@ def target_weights(mesh, positions: Float[NDArray, "n 3"], targets: Targets, tar
     indirect = rows @ (rho * E) over the mesh points they see.
     """
     from .formfactor import gather_matrix
-    from .mesh import interpolation_weights
+    from .mesh import interpolation_cells, interpolation_weights
     from .visibility import visibility_to_points
 
     T = len(targets.points)
     idx = np.zeros((T, 4), dtype=np.int64)
     w = np.zeros((T, 4))
     on_face = target_face >= 0
+    if on_face.any():
+        # eq. (11) needs all four corners of the subsurface at their nodes; where
+        # one is missing or was moved off its node (covered by a solid, or dark)
+        # the interpolation would extrapolate across the gap: gather instead
+        rows = np.flatnonzero(on_face)
+        corners, _, _ = interpolation_cells(mesh, target_face[rows], targets.points[rows])
+        on_face[rows[~np.all(_at_node(mesh, corners), axis=1)]] = False
     if on_face.any():
         idx[on_face], w[on_face] = interpolation_weights(mesh, target_face[on_face], targets.points[on_face])
     gather_targets = np.nonzero(~on_face)[0]
