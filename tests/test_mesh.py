@@ -516,9 +516,9 @@ def test_furnished_room_mesh_is_fast_and_finite():
 
 
 def test_default_width_is_readable_and_near_the_target():
-    room = box_room([0, 0, 0], [8, 6, 3])  # 180 m^2: sqrt(180/2000) = 0.3
+    room = box_room([0, 0, 0], [8, 6, 3])  # 180 m^2: sqrt(180/4000) = 0.212 -> 0.2
     scene = Scene(materials=MATERIALS, room=room)
-    assert default_width(scene) == 0.3
+    assert default_width(scene) == _readable_check(math.sqrt(180 / TARGET_CELLS))
     for hi in ([3, 2.5, 2.4], [20, 12, 5], [0.4, 0.3, 0.2], [130, 70, 40]):
         scene = Scene(materials=MATERIALS, room=box_room([0, 0, 0], hi))
         w = default_width(scene)
@@ -528,7 +528,14 @@ def test_default_width_is_readable_and_near_the_target():
         assert 0.75 < area / w**2 / TARGET_CELLS < 1.33
     # dark faces do not count
     dark = Scene(materials=MATERIALS, room=box_room([0, 0, 0], [8, 6, 3], xm="black", xp="black", ym="black", yp="black"))
-    assert default_width(dark) == pytest.approx(math.sqrt(96 / 2000), rel=0.12)
+    assert default_width(dark) == pytest.approx(math.sqrt(96 / TARGET_CELLS), rel=0.12)
+
+
+def _readable_check(x):
+    """An independent rounding to 1, 1.2, 1.5, 2, 2.5, 3, 4, 5, 6, 8 x 10^k (nearest in log scale)."""
+    e = math.floor(math.log10(x))
+    cands = [r * 10.0**k for k in (e - 1, e, e + 1) for r in (1, 1.2, 1.5, 2, 2.5, 3, 4, 5, 6, 8)]
+    return round(min(cands, key=lambda c: abs(math.log(x / c))), 12)
 
 
 def test_lookup_at_a_node_returns_that_point():
