@@ -30,6 +30,7 @@ from ._tolerance import TOL
 from ._types import Array, Float, Int, NDArray
 from .scene import Scene
 from .sensors import Targets, scene_targets, target_weights, targets_on_faces
+from .solve import Series
 
 __all__ = ["Prepared", "Result", "prepare", "illuminance_model", "evaluate", "solve_scene", "render_scene", "method_for"]
 
@@ -280,14 +281,23 @@ def evaluate(prepared: Prepared, reflectance: dict[str, float] | None = None, li
     rho = jnp.asarray(prepared.reflectance_vector(reflectance))
     scale = jnp.ones(len(scene.lights)) if light_scale is None else jnp.asarray(light_scale, dtype=rho.dtype)
     total, e0, d_t, i_t, sol = _model_jit(prepared.arrays, prepared.operator, rho, scale, method)
+    code = _result_name(sol)
+    name = type(method).__name__
+    bounces = int(np.asarray(sol.bounces_used))
+    if code == "max_bounces_reached" and isinstance(method, Series) and method.bounces is None:
+        # "auto" promises the converged sum; near rho = 1 the series would need
+        # thousands of bounces, which the linear solve gets in one go
+        from .solve import LinearSolve
+
+        total, e0, d_t, i_t, sol = _model_jit(prepared.arrays, prepared.operator, rho, scale, LinearSolve())
+        code, name, bounces = _result_name(sol), f"Series({bounces} bounces, not converged) -> LinearSolve", -1
     total, e0, d_t, i_t = (np.asarray(jax.block_until_ready(a), dtype=np.float64) for a in (total, e0, d_t, i_t))
     seconds = dict(prepared.seconds)
     seconds["bounces"] = time.perf_counter() - t0
-    code = _result_name(sol)
     for arr in (total, d_t, i_t):
         if not np.all(np.isfinite(arr)):
             raise FloatingPointError(f"the interreflection did not give finite values ({code})")
-    return Result(scene, prepared, total, e0, d_t, i_t, int(np.asarray(sol.bounces_used)), type(method).__name__, code, seconds)
+    return Result(scene, prepared, total, e0, d_t, i_t, bounces, name, code, seconds)
 
 
 def _result_name(sol) -> str:
