@@ -649,16 +649,18 @@ def _worker_w4(req: dict, t_start: float) -> dict:
     prepared = prepare(scene)
     t_prep = time.perf_counter() - t0
     rhos = req["reflectances"]
-    times, lux = [], []
+    times, lux, bounces = [], [], []
     for rho in rhos:
         t0 = time.perf_counter()
         r = evaluate(prepared, reflectance=rho)
         times.append(time.perf_counter() - t0)
         lux.append(r.sensor_total.tolist())
+        bounces.append(r.bounces)
     # the reuse must not change the answer: the last set from scratch
     fresh = evaluate(prepare(scene.with_reflectances(rhos[-1])))
     check = float(np.max(np.abs(fresh.sensor_total - np.asarray(lux[-1])) / np.maximum(np.abs(fresh.sensor_total), 1e-300)))
-    return {"prepare": t_prep, "times": times, "lux": lux, "check_rel": check, "seconds": dict(prepared.seconds)}
+    return {"prepare": t_prep, "times": times, "lux": lux, "check_rel": check, "seconds": dict(prepared.seconds),
+            "bounces": bounces, "mesh_points": int(prepared.mesh.n), "form_factors": r.operator_kind}
 
 
 _WORKERS: dict[str, Callable[[dict, float], dict]] = {
@@ -1094,13 +1096,11 @@ def _flux_balance_rows(scene, rows: list[Row]) -> list[dict]:
     for w in sorted({r.extra["width"] for r in rows}, reverse=True):
         r = evaluate(prepare(scene, width=w))
         mesh = r.prepared.mesh
-        rho = mesh.reflectance(scene.materials)
         mean_ind = float(np.sum(r.mesh_indirect * mesh.area) / np.sum(mesh.area))
         rho_u = float(next(iter(scene.materials.values())))
         closed = rho_u * emitted / ((1 - rho_u) * float(np.sum(mesh.area)))
         out.append({"width": w, "mesh_points": r.mesh_points, "absorbed/emitted - 1": absorbed_flux(r) / emitted - 1.0,
                     "mean indirect / (rho Phi/((1-rho)A)) - 1": mean_ind / closed - 1.0})
-        del rho
     return out
 
 
@@ -1200,8 +1200,9 @@ def suite_w1(bench: Bench) -> None:
          "RMS rel": err, "max rel": None},
     ])
     inside = sum(v for k, v in stage.items() if k != "total")
-    bench.say(f"W1: in-process stages {', '.join(f'{k} {v:.2f} s' for k, v in stage.items() if k != 'total')} (sum {inside:.2f} s); "
-              f"the rest of the {t_warm:.2f} s cold run is Python, imports and the compile (cache warm) or {t_empty - inside:.2f} s with an empty cache")
+    bench.say(f"W1: stages inside the run {', '.join(f'{k} {v:.2f} s' for k, v in stage.items() if k != 'total')} (sum {inside:.2f} s); "
+              f"outside them (Python start, importing JAX and the package, reading, compiling) {t_warm - inside:.2f} s with the "
+              f"compilation cache warm, {t_empty - inside:.2f} s with it empty")
     for label, t in (("empty JAX cache", t_empty), ("warm JAX cache", t_warm)):
         ok = err <= 0.01 and rad is not None and t <= 2.0 * rad
         _target(bench, "W1", f"default reaches <= 1 % RMS in a cold wall time <= 2x Radiance's at that error ({label})", ok,
@@ -1218,7 +1219,7 @@ def _w2_scene(bench: Bench):
     return surface_grid_scene(compat, spacing=0.1, workplane=0.25, height=0.8)
 
 
-def suite_w2(bench: Bench, subset: int = 200, widths: Sequence[float] = (0.45, 0.3, 0.2, 0.15, 0.12),
+def suite_w2(bench: Bench, subset: int = 200, widths: Sequence[float | None] = (0.45, 0.3, None, 0.2, 0.15, 0.12),
              rad_ads: Sequence[int] = (256, 1024, 4096), mit_spps: Sequence[int] = (1024, 16384, 262144)) -> None:
     """W2: calculation surfaces, tens of thousands of points."""
     from .export import sensor_targets
@@ -1234,8 +1235,6 @@ def suite_w2(bench: Bench, subset: int = 200, widths: Sequence[float] = (0.45, 0
     sub = points_scene(scene, pts[pick], nrm[pick])
     print(f"  {total} points ({int(valid.sum())} outside solids), {len(scene.grids)} grids; peers on {len(pick)} of them")
     rows = _nishita_rows(bench, "W2", path, total, list(widths), ["auto"], (True,), warm=1, pick=pick)
-    for r in rows:
-        r.settings = r.settings.replace("default ", "")
     one = points_scene(scene, pts[pick[:1]], nrm[pick[:1]])
     peer_rows = []
     rad_ladder = [{"ab": 8, "ad": ad, "aa": 0} for ad in rad_ads]
@@ -1462,6 +1461,11 @@ def suite_w4(bench: Bench, evaluations: int = 50) -> None:
                       "first s": p["runs"][0], "prepare s": None, "50 evaluations s": p["fifty_runs_extrapolated"]})
     bench.table(f"W4 a fit: 50 evaluations with changed reflectances (peers: 50 runs extrapolated from 3 timed re-runs at RMS <= {err:.2%})", table)
     bench.say(f"W4: the reused answer equals a fresh prepare + evaluate to {res['check_rel']:.1e} (relative)")
+    b = float(np.median(res["bounces"]))
+    bench.say(f"W4: where an evaluation's time goes: {b:g} bounces (median) of the {res['form_factors']} form factors of "
+              f"{res['mesh_points']} mesh points, {np.median(after) / max(b, 1.0) * 1e3:.2f} ms a bounce "
+              f"(one matrix-vector product, memory-bound), plus the sensors; prepare (not repeated): "
+              + ", ".join(f"{k} {v:.2f} s" for k, v in res["seconds"].items()))
     if faster:
         ratio = faster[1]["per_run"] / float(after.max())
         _target(bench, "W4", "each re-evaluation after the first >= 100x faster than re-running the faster peer", ratio >= 100,
@@ -1819,6 +1823,14 @@ def _peer_table(bench: Bench) -> list[dict]:
 
 def _versions() -> dict:
     out = {"python": platform.python_version(), "machine": platform.machine(), "cpus": os.cpu_count()}
+    # the commit measured: NISHITA_JAX_COMMIT for a copied tree, else the checkout this package lies in
+    commit = os.environ.get("NISHITA_JAX_COMMIT")
+    if not commit:
+        with contextlib.suppress(OSError, subprocess.SubprocessError):
+            proc = subprocess.run(["git", "-C", os.path.dirname(os.path.abspath(__file__)), "rev-parse", "--short", "HEAD"],
+                                  capture_output=True, text=True, timeout=10)
+            commit = proc.stdout.strip() if proc.returncode == 0 else None
+    out["commit"] = commit
     for mod in ("numpy", "jax", "mitsuba", "pyradiance"):
         with contextlib.suppress(Exception):
             out[mod] = __import__(mod).__version__
@@ -1858,6 +1870,8 @@ def write_outputs(bench: Bench, started: str, load_before: list[float], final: b
     with open(os.path.join(bench.out, "bench.json"), "w") as fh:
         json.dump(_finite(data), fh, indent=1)
     if final:
+        if bench.rows:
+            print(_markdown(tables[0][0], tables[0][1]))
         print(f"\nwrote {os.path.join(bench.out, 'bench.md')}, bench.json" + (", bench.png" if plot else " (no plot)"))
 
 
