@@ -26,7 +26,8 @@ at the default width, in float64 and in float32 (a separate process with
 with ``-ab 8 -aa 0`` and ``-ad`` 128..4096, and once with the ambient cache
 (``-aa 0.2 -ad 1024``); Mitsuba 3 (`export.run_mitsuba`, ``scalar_rgb``,
 which is as fast as ``llvm_ad_rgb`` for one-pixel sensors and needs no
-libLLVM) a ladder of samples per point.  Every setting runs in its own fresh
+libLLVM) a ladder of samples per point up to 2^18 (at 2^20 its float32
+pixel sums read 0.4 % high in the integrating sphere: measured, not used).  Every setting runs in its own fresh
 process: *cold* is the wall time from nothing to numbers (nishita-jax:
 importing the package and JAX, reading the scene, `pipeline.prepare` and
 `pipeline.evaluate` with JIT compilation, no persistent compilation cache;
@@ -89,8 +90,9 @@ Workloads (the targets of the issue are checked on these)
   material, no source seen) against rho E_ref / pi, E_ref as for the points.
 * ``w4`` a fit: 50 evaluations of W1 with changed reflectances in one
   process: `pipeline.prepare` once, `pipeline.evaluate` 50 times; the peers
-  are re-run 3 times with changed reflectances at the setting that reaches
-  nishita-jax's W1 error, and 50 runs extrapolated from those.  Target: each
+  are re-run 3 times with changed reflectances (scene written again and
+  run) at the sample count that reaches nishita-jax's W1 error (from their
+  W1 ladder, error ~ samples^-1/2), and 50 runs extrapolated from those.  Target: each
   re-evaluation after the first 100 times faster than re-running the faster
   peer.
 
@@ -145,6 +147,7 @@ __all__ = [
     "sphere_reference",
     "relative_errors",
     "time_at_error",
+    "setting_for_error",
     "main",
 ]
 
@@ -318,6 +321,29 @@ def _inside_solids(scene, points: Float[NDArray, "N 3"], normals: Float[NDArray,
     if scene.room is not None:
         inside |= ~points_inside(lifted, scene.room.polyhedron.planes)
     return inside
+
+
+def _behind_sources(scene, points: Float[NDArray, "N 3"]) -> NDArray:
+    """(N,) bool: the point lies on a face within the outline of an area source a hair in front of it."""
+    from .scene import AreaLight
+
+    tol = 3e-4 * scene.length_scale
+    out = np.zeros(len(points), dtype=bool)
+    for light in scene.lights:
+        if isinstance(light, AreaLight):
+            v, n = np.asarray(light.vertices, dtype=np.float64), light.normal
+            out |= _in_polygons(np.asarray(points, dtype=np.float64), v, n, tol)
+    return out
+
+
+def _in_polygons(points: Float[NDArray, "N 3"], v: Float[NDArray, "m 3"], n: Float[NDArray, " 3"], tol: float) -> NDArray:
+    """`_in_polygon` for many points at once."""
+    near = np.abs((points - v[0]) @ n) <= tol
+    edges = np.roll(v, -1, axis=0) - v
+    inward = np.cross(n, edges)
+    inward /= np.linalg.norm(inward, axis=1, keepdims=True)
+    depth = np.einsum("ek,nek->ne", inward, points[:, None, :] - v[None])
+    return near & np.all(depth >= -tol, axis=1)
 
 
 def surface_grid_scene(scene, spacing: float = 0.1, workplane: float | None = 0.25, height: float = 0.8):
@@ -821,6 +847,27 @@ def time_at_error(points: Iterable[tuple[float, float]], error: float, *, monte_
     return None, "not reached"
 
 
+def setting_for_error(ladder: Iterable[tuple[float, float]], error: float) -> tuple[int, str]:
+    """The sample count (spp, -ad) a Monte Carlo peer needs for `error`, from its (setting, error) ladder.
+
+    Error ~ setting^-1/2: from the dearest setting still above `error`,
+    capped by the cheapest one that reaches it; past the finest, extrapolated.
+    """
+    pts = sorted((float(s), float(e)) for s, e in ladder if e is not None)
+    if not pts:
+        raise BenchError("setting_for_error: an empty ladder")
+    reach = [(s, e) for s, e in pts if e <= error]
+    if reach:
+        hi = min(reach)[0]
+        below = [(s, e) for s, e in pts if s < hi and e > error]
+        if not below:
+            return int(hi), "the cheapest setting reaches it"
+        s0, e0 = max(below)
+        return int(math.ceil(min(s0 * (e0 / error) ** 2, hi))), "interpolated as error ~ setting^-1/2"
+    s0, e0 = max(pts)
+    return int(math.ceil(s0 * (e0 / error) ** 2)), "extrapolated past the finest setting"
+
+
 # ----------------------------------------------------------------------------- the bench
 
 
@@ -1037,7 +1084,7 @@ def _ladders(quick: bool, problem: str) -> dict:
               "integrating-sphere": [0.6, 0.45, None, 0.25, 0.15, 0.1]}.get(problem, [0.6, 0.45, None, 0.2, 0.15, 0.12])
     return {"widths": widths, "methods": [1, 2, 3, 4, 5, 6, 7, 8, "auto", "solve"], "x64": (True, False),
             "radiance": [{"ab": 8, "ad": ad, "aa": 0} for ad in (128, 256, 512, 1024, 2048, 4096)] + [{"ab": 8, "ad": 1024, "aa": 0.2}],
-            "mitsuba": [256, 1024, 4096, 16384, 65536, 262144, 1048576]}
+            "mitsuba": [256, 1024, 4096, 16384, 65536, 262144]}
 
 
 def suite_peers(bench: Bench, only: Sequence[str] | None = None) -> None:
@@ -1228,7 +1275,9 @@ def suite_w2(bench: Bench, subset: int = 200, widths: Sequence[float | None] = (
     scene = _w2_scene(bench)
     names, pts, nrm = sensor_targets(scene)
     total = len(pts)
-    valid = ~_inside_solids(scene, pts, nrm)
+    # points inside solids, and points behind a source that peer_compatible moved off its face
+    # (the peers' meters would look through the source), are solved but not compared
+    valid = ~_inside_solids(scene, pts, nrm) & ~_behind_sources(scene, pts)
     rng = np.random.default_rng(7)
     pick = np.sort(rng.choice(np.flatnonzero(valid), size=min(subset, int(valid.sum())), replace=False))
     path = _write_scene(bench, "w2-surfaces", scene)
@@ -1296,6 +1345,7 @@ def suite_w3(bench: Bench, subset: int = 200, widths: Sequence[float | None] = (
              mit_spps: Sequence[int] = (4, 16, 64, 256), mit_points_spp: int = 131072, rad_ads: Sequence[int] = (128, 512, 2048)) -> None:
     """W3: the camera view at 640 x 480, all three systems."""
     from .export import export_mitsuba, export_radiance
+    from .mesh import default_width
 
     print(f"\n# W3 a picture (load {_load()})")
     shipped = _example("computer-room")
@@ -1311,7 +1361,7 @@ def suite_w3(bench: Bench, subset: int = 200, widths: Sequence[float | None] = (
         image = os.path.join(folder, f"nishita-{width}.npz")
         res = _spawn("render", {"scene": path, "width": width, "image": image, "repeats": 2})
         pics[width] = np.load(image)
-        label = f"{'default w=0.3' if width is None else f'w={width:g}'} samples {cam.samples}"
+        label = f"{'default w=' + format(default_width(compat), 'g') if width is None else f'w={width:g}'} samples {cam.samples}"
         rows.append(Row("W3", "nishita-jax", label, h * w, res["import"] + res["times"][0], min(res["times"][1:]), res["peak_mib"], extra={"width": width}))
         print(f"  W3: nishita-jax {label}: cold {rows[-1].cold:.2f} s, warm {rows[-1].warm:.2f} s")
     pic = pics[None]
@@ -1429,8 +1479,9 @@ def suite_w4(bench: Bench, evaluations: int = 50) -> None:
                  and not r.extra.get("settings", {}).get("aa")]
         if not cands:
             continue
-        ok = [r for r in cands if r.rms <= max(err, 1e-9)]
-        row = min(ok, key=lambda r: _best_time(r) or math.inf) if ok else max(cands, key=lambda r: _best_time(r) or 0)
+        key = "ad" if system == "Radiance" else "spp"
+        level, how = setting_for_error([(r.extra["settings"]["ad"] if system == "Radiance" else r.extra["spp"], r.rms) for r in cands], err)
+        base = max(cands, key=lambda r: r.extra.get("spp", 0) or r.extra.get("settings", {}).get("ad", 0))
         times_p = []
         for k in range(3):
             changed = compat.with_reflectances(sets[k])
@@ -1439,13 +1490,14 @@ def suite_w4(bench: Bench, evaluations: int = 50) -> None:
             if system == "Radiance":
                 folder = bench.folder("w4", f"radiance-{k}")
                 export_radiance(changed, folder)
-                run_radiance(folder, **row.extra["settings"])
+                run_radiance(folder, **{**base.extra["settings"], "ad": level})
             else:
                 xml = os.path.join(bench.folder("w4", f"mitsuba-{k}"), "scene.xml")
                 export_mitsuba(changed, xml)
-                run_mitsuba(xml, row.extra["spp"])
+                run_mitsuba(xml, level)
             times_p.append(time.perf_counter() - t0)
-        peers[system] = {"settings": row.settings, "rms": row.rms, "reaches_error": bool(ok), "runs": times_p,
+        label = f"-ab 8 -ad {level} -aa 0" if system == "Radiance" else f"spp {level}"
+        peers[system] = {"settings": f"{label} ({how})", key: level, "runs": times_p,
                          "per_run": float(np.median(times_p)), "fifty_runs_extrapolated": 50 * float(np.median(times_p))}
     faster = min(peers.items(), key=lambda kv: kv[1]["per_run"]) if peers else None
     w4 = {"prepare_s": res["prepare"], "first_s": float(times[0]), "after_first_median_s": float(np.median(after)),
@@ -1456,10 +1508,11 @@ def suite_w4(bench: Bench, evaluations: int = 50) -> None:
               "slowest after the first s": float(after.max()), "first s": float(times[0]), "prepare s": res["prepare"],
               "50 evaluations s": w4["total_s"]}]
     for s, p in peers.items():
-        table.append({"system": s, "settings": p["settings"] + ("" if p["reaches_error"] else " (finest: does not reach the error)"),
+        table.append({"system": s, "settings": p["settings"],
                       "per evaluation s (after the first)": p["per_run"], "slowest after the first s": max(p["runs"]),
                       "first s": p["runs"][0], "prepare s": None, "50 evaluations s": p["fifty_runs_extrapolated"]})
-    bench.table(f"W4 a fit: 50 evaluations with changed reflectances (peers: 50 runs extrapolated from 3 timed re-runs at RMS <= {err:.2%})", table)
+    bench.table(f"W4 a fit: 50 evaluations with changed reflectances (peers: 50 runs extrapolated from 3 timed re-runs at the setting "
+                f"that reaches nishita-jax's W1 RMS {err:.2%})", table)
     bench.say(f"W4: the reused answer equals a fresh prepare + evaluate to {res['check_rel']:.1e} (relative)")
     b = float(np.median(res["bounces"]))
     bench.say(f"W4: where an evaluation's time goes: {b:g} bounces (median) of the {res['form_factors']} form factors of "

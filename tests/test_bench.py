@@ -40,6 +40,15 @@ def test_time_at_error_uses_the_lower_envelope():
     assert t == pytest.approx(2.0)
 
 
+def test_setting_for_error_follows_the_monte_carlo_law():
+    ladder = [(128, 0.04), (512, 0.02), (2048, 0.01)]
+    assert bench.setting_for_error(ladder, 0.02 * 2**-0.5) == (1024, "interpolated as error ~ setting^-1/2")
+    assert bench.setting_for_error(ladder, 0.05)[0] == 128
+    assert bench.setting_for_error(ladder, 0.005) == (8192, "extrapolated past the finest setting")
+    with pytest.raises(bench.BenchError):
+        bench.setting_for_error([], 0.01)
+
+
 def test_relative_errors_floor_dark_points():
     rel = bench.relative_errors(np.array([1.0, 0.0, 2.0]), np.array([1000.0, 0.0, 1.0]))
     np.testing.assert_allclose(rel, [-0.999, 0.0, 1.0])

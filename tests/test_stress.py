@@ -80,6 +80,15 @@ def test_linear_solve_converges_up_to_0999(rho):
     assert abs(bal) < 0.03, bal
 
 
+@pytest.mark.xfail(strict=True, reason="formfactor: in the closed box every row of G should sum to 1, but at W = 0.25 rows "
+                                       "fall short by up to 1e-3 (area-weighted 1.4e-4) and reciprocity is off by up to 10 %; "
+                                       "1/(1 - rho) = 1000 turns that into a flux balance of -12 % (+1.6 % at W = 0.5)")
+def test_linear_solve_balances_at_0999_on_a_finer_mesh():
+    r, bal = _balance(bench.closed_room_scene(rho=0.999), method=LinearSolve(), width=0.25)
+    assert r.result_code == "successful"
+    assert abs(bal) < 0.03, bal
+
+
 def test_auto_converges_at_09():
     r, bal = _balance(bench.closed_room_scene(rho=0.9), method=Series(rtol=1e-3))
     assert r.result_code == "successful"
@@ -215,7 +224,7 @@ def test_desk_a_micron_above_the_floor_is_finite():
 
 @pytest.mark.xfail(strict=True, reason="mesh: a desk 1 um above the floor uncovers the floor under it; the bilinear "
                                        "indirect of a floor sensor 0.1 m from the desk's foot then mixes in the dark "
-                                       "nodes under the desk: 135 -> 83 lux (-39 %) at W = 0.5")
+                                       "nodes under the desk: 138 -> 83 lux (-40 %) at W = 0.5")
 def test_desk_a_micron_above_the_floor_reads_as_on_it():
     on = _balance(bench.coincident_desk(0.0))[0]
     lifted = _balance(bench.coincident_desk(1e-6))[0]
