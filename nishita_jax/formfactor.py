@@ -603,8 +603,10 @@ class FormFactorStats:
     row_sum_min: float
     rows_scaled: int
     row_excess_max: float
-    seconds: float
-    memory_bytes: int
+    # a static field of the operator: were the time compared, every prepare of
+    # the same geometry would miss jit's cache and compile again
+    seconds: float = dataclasses.field(compare=False)
+    memory_bytes: int = 0
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)

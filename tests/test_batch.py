@@ -132,3 +132,16 @@ def test_unknown_grid_is_refused(prepared):
     res = B.solve_batch(prepared, [{}], method=Series(bounces=2))
     with pytest.raises(B.BatchError, match="no grid named 'desk'"):
         res.grid_total("desk", prepared.targets)
+
+
+def test_a_second_prepare_of_the_same_room_compiles_nothing(caplog):
+    """Regression: the operator's static stats held its build time, so each prepare missed jit's cache."""
+    import jax
+
+    scene = loads_scene(fit_room_toml())
+    pipeline.evaluate(pipeline.prepare(scene))
+    again = pipeline.prepare(scene)
+    with jax.log_compiles(True), caplog.at_level("WARNING"):
+        pipeline.evaluate(again)
+        pipeline.evaluate(again, {again.material_names[0]: 0.3})
+    assert not [r for r in caplog.records if "Compiling" in r.getMessage()]
