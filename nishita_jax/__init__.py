@@ -13,8 +13,6 @@ import jax as _jax
 if _os.environ.get("NISHITA_JAX_X64", "1") != "0":
     _jax.config.update("jax_enable_x64", True)
 
-from .batch import BatchResult, solve_batch
-from .fit import FitResult, fit_scene, sensor_jacobian
 from .formfactor import DenseFormFactors, TiledFormFactors, gather_matrix, make_operator, mesh_positions
 from .geometry import ConvexPolyhedron, GeometryError, box_polyhedron, hull_polyhedron
 from .ies import IESError, Photometry, load_ies, parse_ies
@@ -44,6 +42,20 @@ from .solve import RESULTS, InterreflectionSolution, LinearSolve, Series, result
 from .visibility import Occluders, PackedVisibility, visibility_matrix
 
 __version__ = "0.1.0"
+
+# Fitting and batches pull in optimistix; a cold `nishita-jax solve` should not
+# pay for them, so they are imported on first use.
+_LAZY = {"BatchResult": "batch", "solve_batch": "batch", "FitResult": "fit", "fit_scene": "fit", "sensor_jacobian": "fit"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'nishita_jax' has no attribute '{name}'")
 
 __all__ = [
     "RESULTS",

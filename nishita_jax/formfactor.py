@@ -63,6 +63,7 @@ kilometre room, and float32 keeps its digits far from the origin.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import os
 import time
@@ -564,7 +565,11 @@ def near_field(
     coplanar = (np.abs((normals[i] * d).sum(axis=1)) <= eps) & (np.abs((normals[j] * d).sum(axis=1)) <= eps)
     keep = ~coplanar & _pair_visible(visibility, i, j)
     i, j = i[keep], j[keep]
-    exact, facing = _exact_pairs(points, normals, cells, i, j, scale)
+    # chunks on threads: the exact factor is vectorised NumPy, which releases the GIL
+    chunks = np.array_split(np.arange(len(i)), max(1, min(os.cpu_count() or 1, len(i) // 20_000)))
+    with concurrent.futures.ThreadPoolExecutor(len(chunks)) as pool:
+        parts = list(pool.map(lambda k: _exact_pairs(points, normals, cells, i[k], j[k], scale), chunks))
+    exact, facing = np.concatenate([e for e, _ in parts]), np.concatenate([f for _, f in parts])
     r2 = np.maximum(r2_min[i], r2_min[j])
     kernel = point_factor_pairs(points[i], normals[i], points[j], normals[j], area[j], r2)
     keep = facing | (kernel != 0.0)

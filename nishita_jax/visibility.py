@@ -63,7 +63,10 @@ once, in row tiles, and the result is stored packed, n^2 / 8 bytes.
 
 from __future__ import annotations
 
+import concurrent.futures
+import contextlib
 import dataclasses
+import os
 import time
 from typing import Any, ClassVar, Sequence
 
@@ -763,6 +766,15 @@ def _tile_rows(
     return rows, facing
 
 
+def _store_tile(bits: NDArray, rows: Bool[NDArray, "t m"], i0: int, i1: int, n: int) -> None:
+    """Pack the tile v[i0:i1, i0:] into its rows of `bits` and, transposed, into its columns."""
+    t = i1 - i0
+    rows[:, :t] &= rows[:, :t].T  # the diagonal block: its lower half from its upper half
+    bits[i0:i1, i0 // 8 :] = np.packbits(rows, axis=1, bitorder=PackedVisibility.bitorder)
+    if i1 < n:
+        bits[i1:, i0 // 8 : i1 // 8] = np.packbits(rows[:, t:].T, axis=1, bitorder=PackedVisibility.bitorder)
+
+
 def visibility_matrix(
     occluders: Occluders,
     points: Float[NDArray, "n 3"],
@@ -771,6 +783,7 @@ def visibility_matrix(
     length_scale: float,
     tile: int = 256,
     block: int = 2048,
+    workers: int | None = None,
 ) -> PackedVisibility:
     """The shadow functions v_ij between mesh points (paper §3.2), packed.
 
@@ -779,8 +792,9 @@ def visibility_matrix(
     (n_i.(p_j - p_i) <= eta or n_j.(p_i - p_j) <= eta): the form-factor kernel
     zeroes those.  Each unordered pair is decided once, in row tiles of
     `tile` rows (rounded up to a multiple of 8) by `block` columns, so the work
-    memory is O(n * tile) besides the n^2/8 bytes of the result.  With no occluders the
-    result is all ones and no segment is tested.
+    memory is O(n * tile * workers) besides the n^2/8 bytes of the result.  Tiles
+    run on `workers` threads (default: one per CPU; the result does not depend
+    on it).  With no occluders the result is all ones and no segment is tested.
     """
     t0 = time.perf_counter()
     p = _check_points("points", points)
@@ -802,17 +816,24 @@ def visibility_matrix(
     behind = _behind(occluders, p, nrm, eta)
     nb = (n + 7) // 8
     bits = np.full((n, nb), 0xFF, dtype=np.uint8)
-    counts = _Counts()
-    facing = 0
-    for i0 in range(0, n, tile):
-        i1 = min(i0 + tile, n)
-        rows, f = _tile_rows(occluders, p, nrm, i0, i1, codes, behind, ends, eps, eta, frame, counts, int(block))
-        facing += f
-        t = i1 - i0
-        rows[:, :t] &= rows[:, :t].T  # the diagonal block: its lower half from its upper half
-        bits[i0:i1, i0 // 8 :] = np.packbits(rows, axis=1, bitorder=PackedVisibility.bitorder)
-        if i1 < n:
-            bits[i1:, i0 // 8 : i1 // 8] = np.packbits(rows[:, t:].T, axis=1, bitorder=PackedVisibility.bitorder)
+    starts = list(range(0, n, tile))
+    tally = [_Counts() for _ in starts]
+
+    def one_tile(k: int) -> tuple[NDArray, int]:
+        i0 = starts[k]
+        return _tile_rows(occluders, p, nrm, i0, min(i0 + tile, n), codes, behind, ends, eps, eta, frame, tally[k], int(block))
+
+    # NumPy's pairwise arrays and Embree's queries release the GIL, so row
+    # tiles on threads use the cores; each tile writes only its own tally
+    workers = max(1, min(int(workers) if workers is not None else (os.cpu_count() or 1), len(starts)))
+    with concurrent.futures.ThreadPoolExecutor(workers) if workers > 1 else contextlib.nullcontext() as pool:
+        tiles = pool.map(one_tile, range(len(starts))) if pool is not None else map(one_tile, range(len(starts)))
+        facing = 0
+        for i0, (rows, f) in zip(starts, tiles):
+            i1 = min(i0 + tile, n)
+            facing += f
+            _store_tile(bits, rows, i0, i1, n)
+    counts = _Counts(*(sum(getattr(c, name) for c in tally) for name in ("tested", "blocked", "exact")))
     all_visible = counts.blocked == 0
     return PackedVisibility(
         n=n,

@@ -221,6 +221,15 @@ def test_packed_round_trip_and_tiles(n, tile, rng):
         v.rows(2, n + 1)
 
 
+@pytest.mark.parametrize("workers", [1, 3])
+def test_threads_do_not_change_the_answer(workers, rng):
+    solids, p, nrm, L = furnished(rng, 90, tilted=False)
+    one = visibility_matrix(Occluders(solids), p, nrm, length_scale=L, tile=8, workers=1)
+    many = visibility_matrix(Occluders(solids), p, nrm, length_scale=L, tile=8, workers=workers)
+    assert np.array_equal(one.bits, many.bits)
+    assert (one.pairs_tested, one.pairs_blocked, one.pairs_exact) == (many.pairs_tested, many.pairs_blocked, many.pairs_exact)
+
+
 def test_empty_room_all_ones_without_a_test(monkeypatch, rng):
     _, p, nrm, L = furnished(rng, 50)
 
