@@ -23,8 +23,9 @@ integrating sphere.  nishita-jax sweeps the mesh width W (eq. 10) with
 "auto" bounces, the number of bounces K = 1..8, "auto" and the linear solve
 at the default width, in float64 and in float32 (a separate process with
 ``NISHITA_JAX_X64=0``).  Radiance runs ``rtrace -I`` (`export.run_radiance`)
-with ``-ab 8 -aa 0`` and ``-ad`` 128..4096, and once with the ambient cache
-(``-aa 0.2 -ad 1024``); Mitsuba 3 (`export.run_mitsuba`, ``scalar_rgb``,
+with ``-ab 8 -aa 0`` and ``-ad`` 128..4096, again with ``-lw 1e-3`` (paths
+end sooner: several times faster, biased low), and once with the ambient
+cache (``-aa 0.2 -ad 1024``); Mitsuba 3 (`export.run_mitsuba`, ``scalar_rgb``,
 which is as fast as ``llvm_ad_rgb`` for one-pixel sensors and needs no
 libLLVM) a ladder of samples per point up to 2^18 (at 2^20 its float32
 pixel sums read 0.4 % high in the integrating sphere: measured, not used).  Every setting runs in its own fresh
@@ -89,7 +90,10 @@ Workloads (the targets of the issue are checked on these)
   of the luminance at interior pixels (a 3 x 3 block on one face and one
   material, no source seen) against rho E_ref / pi, E_ref as for the points.
 * ``w4`` a fit: 50 evaluations of W1 with changed reflectances in one
-  process: `pipeline.prepare` once, `pipeline.evaluate` 50 times; the peers
+  process: `pipeline.prepare` once, `pipeline.evaluate` 50 times, with G
+  stored in float64 and in float32 (``prepare(scene, dtype=jnp.float32)``,
+  what a fit can ask for: half the bytes for the memory-bound bounces; the
+  target is read on it, its difference from float64 printed); the peers
   are re-run 3 times with changed reflectances (scene written again and
   run) at the sample count that reaches nishita-jax's W1 error (from their
   W1 ladder, error ~ samples^-1/2), and 50 runs extrapolated from those.  Target: each
@@ -670,9 +674,11 @@ def _worker_render(req: dict, t_start: float) -> dict:
 
 def _worker_w4(req: dict, t_start: float) -> dict:
     """Workload W4 inside one process: prepare once, evaluate once per reflectance set."""
+    import jax.numpy as jnp
+
     scene = load_scene(req["scene"])
     t0 = time.perf_counter()
-    prepared = prepare(scene)
+    prepared = prepare(scene, dtype=jnp.float32 if req.get("float32") else None)
     t_prep = time.perf_counter() - t0
     rhos = req["reflectances"]
     times, lux, bounces = [], [], []
@@ -1041,7 +1047,8 @@ def _finest(rows: list[Row], system: str) -> Row | None:
         return min(mine, key=lambda r: r.extra["width"])
     if system == "Mitsuba":
         return max(mine, key=lambda r: r.extra["spp"])
-    return max((r for r in mine if r.extra["settings"].get("aa", 0) == 0), key=lambda r: r.extra["settings"]["ad"], default=None)
+    return max((r for r in mine if r.extra["settings"].get("aa", 0) == 0 and "lw" not in r.extra["settings"]),
+               key=lambda r: r.extra["settings"]["ad"], default=None)
 
 
 def _score(bench: Bench, problem: str, rows: list[Row], reference: NDArray, mask: NDArray | None = None) -> None:
@@ -1083,7 +1090,10 @@ def _ladders(quick: bool, problem: str) -> dict:
     widths = {"closed-room": [0.8, 0.5, 0.35, 0.25, None, 0.1, 0.08],
               "integrating-sphere": [0.6, 0.45, None, 0.25, 0.15, 0.1]}.get(problem, [0.6, 0.45, None, 0.2, 0.15, 0.12])
     return {"widths": widths, "methods": [1, 2, 3, 4, 5, 6, 7, 8, "auto", "solve"], "x64": (True, False),
-            "radiance": [{"ab": 8, "ad": ad, "aa": 0} for ad in (128, 256, 512, 1024, 2048, 4096)] + [{"ab": 8, "ad": 1024, "aa": 0.2}],
+            # -lw 1e-3 ends paths ten times sooner than the exporter's 1e-4: several
+            # times faster, and biased low by the deep bounces it drops
+            "radiance": [{"ab": 8, "ad": ad, "aa": 0} for ad in (128, 256, 512, 1024, 2048, 4096)]
+                        + [{"ab": 8, "ad": ad, "aa": 0, "lw": 1e-3} for ad in (256, 1024, 4096)] + [{"ab": 8, "ad": 1024, "aa": 0.2}],
             "mitsuba": [256, 1024, 4096, 16384, 65536, 262144]}
 
 
@@ -1286,7 +1296,7 @@ def suite_w2(bench: Bench, subset: int = 200, widths: Sequence[float | None] = (
     rows = _nishita_rows(bench, "W2", path, total, list(widths), ["auto"], (True,), warm=1, pick=pick)
     one = points_scene(scene, pts[pick[:1]], nrm[pick[:1]])
     peer_rows = []
-    rad_ladder = [{"ab": 8, "ad": ad, "aa": 0} for ad in rad_ads]
+    rad_ladder = [{"ab": 8, "ad": ad, "aa": 0} for ad in rad_ads] + [{"ab": 8, "ad": ad, "aa": 0, "lw": 1e-3} for ad in rad_ads[:2]]
     mit_ladder = list(mit_spps)
     if bench.peers.get("radiance"):
         fixed = _radiance_rows(bench, "W2-one", one, 1, rad_ladder[:1], repeats=1)
@@ -1454,6 +1464,31 @@ def _mitsuba_camera_xml(scene, folder: str) -> str:
     return xml
 
 
+def _level(r: Row, key: str) -> int:
+    return int(r.extra["settings"]["ad"] if key == "ad" else r.extra["spp"])
+
+
+def _cheapest_setting(cands: list[Row], key: str, err: float) -> tuple[int, str, Row]:
+    """(samples, how, a row of its family): the cheapest setting of a peer expected to reach `err`.
+
+    A family shares every setting but the sample count (Radiance's -lw makes
+    two); within one, error ~ samples^-1/2 (`setting_for_error`) and time ~
+    samples, scaled from the nearest rung measured.
+    """
+    families: dict[tuple, list[Row]] = {}
+    for r in cands:
+        rest = tuple(sorted((k, v) for k, v in r.extra.get("settings", {}).items() if k != "ad"))
+        families.setdefault(rest, []).append(r)
+    best = None
+    for rows in families.values():
+        level, how = setting_for_error([(_level(r, key), r.rms) for r in rows], err)
+        near = min(rows, key=lambda r: abs(math.log(_level(r, key) / level)))
+        t = (_best_time(near) or math.inf) * level / _level(near, key)
+        if best is None or t < best[0]:
+            best = (t, level, how, near)
+    return best[1], best[2], best[3]
+
+
 def suite_w4(bench: Bench, evaluations: int = 50) -> None:
     """W4: a fit's inner loop, W1 with changed reflectances, 50 times in one process."""
     from .export import export_mitsuba, export_radiance, run_mitsuba, run_radiance
@@ -1465,9 +1500,15 @@ def suite_w4(bench: Bench, evaluations: int = 50) -> None:
     rng = np.random.default_rng(3)
     free = [m for m in compat.materials if compat.materials[m] > 0]
     sets = [{m: float(np.clip(compat.materials[m] * rng.uniform(0.8, 1.2), 0.01, 0.95)) for m in free} for _ in range(evaluations)]
-    res = _spawn("w4", {"scene": path, "reflectances": sets})
+    # a fit may store the form factors in float32 (prepare(scene, dtype=jnp.float32)):
+    # half the bytes of the memory-bound bounces; both are measured, the target is read on it
+    res64 = _spawn("w4", {"scene": path, "reflectances": sets})
+    res = _spawn("w4", {"scene": path, "reflectances": sets, "float32": True})
+    lux32, lux64 = np.asarray(res["lux"]), np.asarray(res64["lux"])
+    f32_vs_f64 = float(np.max(np.abs(lux32 - lux64) / np.maximum(np.abs(lux64), 1e-300)))
     times = np.asarray(res["times"])
     after = times[1:]
+    after64 = np.asarray(res64["times"])[1:]
     w1 = bench.workloads.get("W1", {})
     err = w1.get("rms")
     if err is None:
@@ -1480,8 +1521,7 @@ def suite_w4(bench: Bench, evaluations: int = 50) -> None:
         if not cands:
             continue
         key = "ad" if system == "Radiance" else "spp"
-        level, how = setting_for_error([(r.extra["settings"]["ad"] if system == "Radiance" else r.extra["spp"], r.rms) for r in cands], err)
-        base = max(cands, key=lambda r: r.extra.get("spp", 0) or r.extra.get("settings", {}).get("ad", 0))
+        level, how, base = _cheapest_setting(cands, key, err)
         times_p = []
         for k in range(3):
             changed = compat.with_reflectances(sets[k])
@@ -1496,24 +1536,28 @@ def suite_w4(bench: Bench, evaluations: int = 50) -> None:
                 export_mitsuba(changed, xml)
                 run_mitsuba(xml, level)
             times_p.append(time.perf_counter() - t0)
-        label = f"-ab 8 -ad {level} -aa 0" if system == "Radiance" else f"spp {level}"
+        label = " ".join(f"-{k} {v:g}" for k, v in {**base.extra["settings"], "ad": level}.items()) if system == "Radiance" else f"spp {level}"
         peers[system] = {"settings": f"{label} ({how})", key: level, "runs": times_p,
                          "per_run": float(np.median(times_p)), "fifty_runs_extrapolated": 50 * float(np.median(times_p))}
     faster = min(peers.items(), key=lambda kv: kv[1]["per_run"]) if peers else None
     w4 = {"prepare_s": res["prepare"], "first_s": float(times[0]), "after_first_median_s": float(np.median(after)),
           "after_first_max_s": float(after.max()), "total_s": float(res["prepare"] + times.sum()), "check_rel": res["check_rel"],
-          "peers": peers, "stage_seconds": res["seconds"]}
+          "peers": peers, "stage_seconds": res["seconds"], "operator": "float32", "float32_vs_float64_max_rel": f32_vs_f64,
+          "float64": {"prepare_s": res64["prepare"], "first_s": float(res64["times"][0]), "after_first_median_s": float(np.median(after64)),
+                      "after_first_max_s": float(after64.max()), "total_s": float(res64["prepare"] + np.sum(res64["times"]))}}
     bench.workloads["W4"] = w4
-    table = [{"system": "nishita-jax", "settings": "prepare once, evaluate 50x", "per evaluation s (after the first)": float(np.median(after)),
-              "slowest after the first s": float(after.max()), "first s": float(times[0]), "prepare s": res["prepare"],
-              "50 evaluations s": w4["total_s"]}]
+    table = [{"system": "nishita-jax", "settings": f"prepare once, evaluate 50x, G in {name}", "per evaluation s (after the first)": float(np.median(a)),
+              "slowest after the first s": float(a.max()), "first s": float(r["times"][0]), "prepare s": r["prepare"],
+              "50 evaluations s": float(r["prepare"] + np.sum(r["times"]))}
+             for name, r, a in (("float64", res64, after64), ("float32", res, after))]
     for s, p in peers.items():
         table.append({"system": s, "settings": p["settings"],
                       "per evaluation s (after the first)": p["per_run"], "slowest after the first s": max(p["runs"]),
                       "first s": p["runs"][0], "prepare s": None, "50 evaluations s": p["fifty_runs_extrapolated"]})
     bench.table(f"W4 a fit: 50 evaluations with changed reflectances (peers: 50 runs extrapolated from 3 timed re-runs at the setting "
                 f"that reaches nishita-jax's W1 RMS {err:.2%})", table)
-    bench.say(f"W4: the reused answer equals a fresh prepare + evaluate to {res['check_rel']:.1e} (relative)")
+    bench.say(f"W4: the reused answer equals a fresh prepare + evaluate to {res64['check_rel']:.1e} (float64) and "
+              f"{res['check_rel']:.1e} (float32); float32 against float64 G, all 50 x {lux64.shape[1]} sensor totals: {f32_vs_f64:.1e} (max relative)")
     b = float(np.median(res["bounces"]))
     bench.say(f"W4: where an evaluation's time goes: {b:g} bounces (median) of the {res['form_factors']} form factors of "
               f"{res['mesh_points']} mesh points, {np.median(after) / max(b, 1.0) * 1e3:.2f} ms a bounce "
@@ -1522,7 +1566,9 @@ def suite_w4(bench: Bench, evaluations: int = 50) -> None:
     if faster:
         ratio = faster[1]["per_run"] / float(after.max())
         _target(bench, "W4", "each re-evaluation after the first >= 100x faster than re-running the faster peer", ratio >= 100,
-                f"slowest re-evaluation {after.max():.4f} s (median {np.median(after):.4f} s) vs {faster[0]} {faster[1]['per_run']:.3f} s per run: {ratio:.0f}x")
+                f"G in float32: slowest re-evaluation {after.max():.4f} s (median {np.median(after):.4f} s) vs {faster[0]} "
+                f"{faster[1]['per_run']:.3f} s per run: {ratio:.0f}x (G in float64: slowest {after64.max():.4f} s, "
+                f"{faster[1]['per_run'] / float(after64.max()):.0f}x)")
 
 
 # ----------------------------------------------------------------------------- skips
@@ -1970,8 +2016,11 @@ def main(argv=None) -> int:
     for suite in suites:
         try:
             _run_suite(bench, suite, q)
-        except (BenchError, ValueError, OSError, subprocess.SubprocessError, FloatingPointError) as exc:
-            # one failed suite must not lose the figures of the others
+        except Exception as exc:  # noqa: BLE001
+            # one failed suite (a peer's crash, or a bug here) must not lose the figures of the others
+            import traceback
+
+            traceback.print_exc()
             bench.say(f"suite {suite} failed: {type(exc).__name__}: {exc}")
         write_outputs(bench, started, load_before, final=False)
     write_outputs(bench, started, load_before)

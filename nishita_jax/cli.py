@@ -230,6 +230,13 @@ def _enable_compilation_cache() -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["bench"]:
+        # argparse's REMAINDER drops options such as --quick that follow a
+        # subcommand, so the bench's own parser gets them untouched
+        from .bench import main as bench
+
+        return int(bench(argv[1:]) or 0)
     parser = _parser()
     args = parser.parse_args(argv)
     if getattr(args, "samples", None) is not None and args.samples < 1:

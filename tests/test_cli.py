@@ -135,3 +135,13 @@ def test_render_writes_png_and_exr(small, tmp_path):
     # a scene without a camera is refused before any work
     assert main(["render", str(small), "-o", str(tmp_path / "none.png")]) == 2
     assert not (tmp_path / "none.png").exists()
+
+
+def test_bench_gets_its_options(monkeypatch):
+    """Regression: `nishita-jax bench --quick --out DIR` was refused by the top-level parser."""
+    from nishita_jax import bench
+
+    seen = []
+    monkeypatch.setattr(bench, "main", lambda argv: seen.append(list(argv)) or 0)
+    assert main(["bench", "peers", "--quick", "--out", "somewhere"]) == 0
+    assert seen == [["peers", "--quick", "--out", "somewhere"]]
