@@ -18,6 +18,7 @@ from .geometry import ConvexPolyhedron, GeometryError, box_polyhedron, hull_poly
 from .ies import IESError, Photometry, load_ies, parse_ies
 from .mesh import FaceGrid, Mesh, build_mesh, default_width, interpolation_weights
 from .pipeline import Prepared, Result, evaluate, illuminance_model, prepare, render_scene, solve_scene
+from .warmstart import ReflectanceBasis, reflectance_basis
 from .scene import (
     AreaLight,
     Camera,
@@ -60,6 +61,8 @@ def __getattr__(name: str):
 __all__ = [
     "RESULTS",
     "AreaLight",
+    "ReflectanceBasis",
+    "reflectance_basis",
     "BatchResult",
     "DenseFormFactors",
     "FitResult",

@@ -91,9 +91,11 @@ Workloads (the targets of the issue are checked on these)
   material, no source seen) against rho E_ref / pi, E_ref as for the points.
 * ``w4`` a fit: 50 evaluations of W1 with changed reflectances in one
   process: `pipeline.prepare` once, `pipeline.evaluate` 50 times, with G
-  stored in float64 and in float32 (``prepare(scene, dtype=jnp.float32)``,
-  what a fit can ask for: half the bytes for the memory-bound bounces; the
-  target is read on it, its difference from float64 printed); the peers
+  in float64; in float64 with the series warm-started (`warmstart`,
+  ``prepare(scene, warm_start=True)``: 2-3 products with G instead of ~10);
+  and in float32, warm-started (``dtype=jnp.float32`` halves the bytes of
+  each memory-bound product).  The target is read on the last, its
+  difference from float64 printed.  The peers
   are re-run 3 times with changed reflectances (scene written again and
   run) at the sample count that reaches nishita-jax's W1 error (from their
   W1 ladder, error ~ samples^-1/2), and 50 runs extrapolated from those.  Target: each
@@ -678,7 +680,7 @@ def _worker_w4(req: dict, t_start: float) -> dict:
 
     scene = load_scene(req["scene"])
     t0 = time.perf_counter()
-    prepared = prepare(scene, dtype=jnp.float32 if req.get("float32") else None)
+    prepared = prepare(scene, dtype=jnp.float32 if req.get("float32") else None, warm_start=bool(req.get("warm_start")))
     t_prep = time.perf_counter() - t0
     rhos = req["reflectances"]
     times, lux, bounces = [], [], []
@@ -1503,7 +1505,8 @@ def suite_w4(bench: Bench, evaluations: int = 50) -> None:
     # a fit may store the form factors in float32 (prepare(scene, dtype=jnp.float32)):
     # half the bytes of the memory-bound bounces; both are measured, the target is read on it
     res64 = _spawn("w4", {"scene": path, "reflectances": sets})
-    res = _spawn("w4", {"scene": path, "reflectances": sets, "float32": True})
+    res64w = _spawn("w4", {"scene": path, "reflectances": sets, "warm_start": True})
+    res = _spawn("w4", {"scene": path, "reflectances": sets, "float32": True, "warm_start": True})
     lux32, lux64 = np.asarray(res["lux"]), np.asarray(res64["lux"])
     f32_vs_f64 = float(np.max(np.abs(lux32 - lux64) / np.maximum(np.abs(lux64), 1e-300)))
     times = np.asarray(res["times"])
@@ -1549,15 +1552,17 @@ def suite_w4(bench: Bench, evaluations: int = 50) -> None:
     table = [{"system": "nishita-jax", "settings": f"prepare once, evaluate 50x, G in {name}", "per evaluation s (after the first)": float(np.median(a)),
               "slowest after the first s": float(a.max()), "first s": float(r["times"][0]), "prepare s": r["prepare"],
               "50 evaluations s": float(r["prepare"] + np.sum(r["times"]))}
-             for name, r, a in (("float64", res64, after64), ("float32", res, after))]
+             for name, r, a in (("float64", res64, after64), ("float64, warm start", res64w, np.asarray(res64w["times"])[1:]),
+                                ("float32, warm start", res, after))]
     for s, p in peers.items():
         table.append({"system": s, "settings": p["settings"],
                       "per evaluation s (after the first)": p["per_run"], "slowest after the first s": max(p["runs"]),
                       "first s": p["runs"][0], "prepare s": None, "50 evaluations s": p["fifty_runs_extrapolated"]})
     bench.table(f"W4 a fit: 50 evaluations with changed reflectances (peers: 50 runs extrapolated from 3 timed re-runs at the setting "
                 f"that reaches nishita-jax's W1 RMS {err:.2%})", table)
-    bench.say(f"W4: the reused answer equals a fresh prepare + evaluate to {res64['check_rel']:.1e} (float64) and "
-              f"{res['check_rel']:.1e} (float32); float32 against float64 G, all 50 x {lux64.shape[1]} sensor totals: {f32_vs_f64:.1e} (max relative)")
+    bench.say(f"W4: the reused answer against a fresh prepare + evaluate (float64, cold series): {res64['check_rel']:.1e} (float64), "
+              f"{res64w['check_rel']:.1e} (float64, warm start), {res['check_rel']:.1e} (float32, warm start); float32 warm against "
+              f"float64 cold, all 50 x {lux64.shape[1]} sensor totals: {f32_vs_f64:.1e} (max relative; the series stops at rtol 1e-3)")
     b = float(np.median(res["bounces"]))
     bench.say(f"W4: where an evaluation's time goes: {b:g} bounces (median) of the {res['form_factors']} form factors of "
               f"{res['mesh_points']} mesh points, {np.median(after) / max(b, 1.0) * 1e3:.2f} ms a bounce "
@@ -1566,7 +1571,7 @@ def suite_w4(bench: Bench, evaluations: int = 50) -> None:
     if faster:
         ratio = faster[1]["per_run"] / float(after.max())
         _target(bench, "W4", "each re-evaluation after the first >= 100x faster than re-running the faster peer", ratio >= 100,
-                f"G in float32: slowest re-evaluation {after.max():.4f} s (median {np.median(after):.4f} s) vs {faster[0]} "
+                f"G in float32, warm start: slowest re-evaluation {after.max():.4f} s (median {np.median(after):.4f} s) vs {faster[0]} "
                 f"{faster[1]['per_run']:.3f} s per run: {ratio:.0f}x (G in float64: slowest {after64.max():.4f} s, "
                 f"{faster[1]['per_run'] / float(after64.max()):.0f}x)")
 

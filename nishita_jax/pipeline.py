@@ -59,6 +59,8 @@ class Prepared:
     light_names: tuple[str, ...]
     seconds: dict
     stats: dict
+    # a `warmstart.ReflectanceBasis` when prepared with warm_start=True
+    basis: Any | None = None
 
     def reflectance_vector(self, reflectance: dict[str, float] | None = None) -> Float[NDArray, " M"]:
         mats = {**self.scene.materials, **(reflectance or {})}
@@ -80,8 +82,15 @@ def method_for(scene: Scene):
     return Series(bounces=None if s.bounces == "auto" else int(s.bounces), rtol=s.tol)
 
 
-def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bool = False, dtype=None) -> Prepared:
-    """All the geometry-only work for `scene` (see the module docstring)."""
+def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bool = False, dtype=None,
+            warm_start: bool = False) -> Prepared:
+    """All the geometry-only work for `scene` (see the module docstring).
+
+    warm_start: also build a `warmstart.ReflectanceBasis` at the scene's
+    reflectances (dense form factors only; one product G U), so that every
+    `evaluate` with other reflectances starts its series from a Galerkin
+    guess: 2-3 products with G instead of about 10, for loops such as a fit.
+    """
     from .formfactor import make_operator, mesh_positions
     from .mesh import build_mesh
     from .shadows import direct_illuminance
@@ -150,20 +159,37 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
         gather_targets=jnp.asarray(gather_targets, dtype=jnp.int32),
     )
     light_names = tuple(f"light[{k}]" for k in range(len(scene.lights)))
-    return Prepared(scene, mesh, targets, arrays, operator, operator_unshadowed, material_names, light_names, seconds, stats)
+    basis = None
+    if warm_start:
+        from .warmstart import reflectance_basis
+
+        if getattr(operator, "kind", "") == "dense" and mesh.n:
+            rho0 = np.array([scene.materials[m] for m in material_names], dtype=np.float64)
+            basis = reflectance_basis(operator, arrays.point_material, arrays.direct_mesh, rho0)
+            stats["warm_start"] = {"basis_vectors": int(basis.gu.shape[1])}
+        else:
+            stats["warm_start"] = {"basis_vectors": 0, "why": "tiled form factors (or no mesh): no basis, cold starts"}
+        lap("warm_start")
+    return Prepared(scene, mesh, targets, arrays, operator, operator_unshadowed, material_names, light_names, seconds, stats, basis)
 
 
-def illuminance_model(arrays: ModelArrays, operator, rho_materials: Float[Array, " M"], light_scale: Float[Array, " L"], method):
+def illuminance_model(arrays: ModelArrays, operator, rho_materials: Float[Array, " M"], light_scale: Float[Array, " L"], method,
+                      basis=None):
     """Pure JAX: (E at mesh points, E0 at mesh points, direct, indirect at targets, solution).
 
     Everything geometric comes in through `arrays` and `operator`; only the
-    reflectances and the light scales are variables.
+    reflectances and the light scales are variables.  basis: a
+    `warmstart.ReflectanceBasis`, whose guess starts an "auto" series.
     """
     from .solve import solve_interreflection
+    from .warmstart import basis_guess
 
     rho = rho_materials[arrays.point_material]
     e0 = light_scale @ arrays.direct_mesh
-    sol = solve_interreflection(operator, rho, e0, method=method, throw=False)
+    guess = None
+    if basis is not None and isinstance(method, Series) and method.bounces is None:
+        guess = basis_guess(basis, rho_materials, light_scale, e0)
+    sol = solve_interreflection(operator, rho, e0, method=method, throw=False, guess=guess)
     indirect_mesh = sol.total - e0
     direct_t = light_scale @ arrays.direct_targets
     if arrays.bilinear_index.shape[1] and indirect_mesh.shape[0]:
@@ -280,9 +306,11 @@ def evaluate(prepared: Prepared, reflectance: dict[str, float] | None = None, li
     t0 = time.perf_counter()
     rho = jnp.asarray(prepared.reflectance_vector(reflectance))
     scale = jnp.ones(len(scene.lights)) if light_scale is None else jnp.asarray(light_scale, dtype=rho.dtype)
-    total, e0, d_t, i_t, sol = _model_jit(prepared.arrays, prepared.operator, rho, scale, method)
+    total, e0, d_t, i_t, sol = _model_jit(prepared.arrays, prepared.operator, rho, scale, method, prepared.basis)
     code = _result_name(sol)
     name = type(method).__name__
+    if prepared.basis is not None and isinstance(method, Series) and method.bounces is None:
+        name += " (warm start)"
     bounces = int(np.asarray(sol.bounces_used))
     if code == "max_bounces_reached" and isinstance(method, Series) and method.bounces is None:
         # "auto" promises the converged sum; near rho = 1 the series would need

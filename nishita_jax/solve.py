@@ -177,13 +177,18 @@ def _all_members_rule(axis_size, in_batched, flag):
     return (jnp.all(flag) if in_batched[0] else flag), False
 
 
-def _series(operator, rho, e0, method: Series, return_bounces: bool):
+def _series(operator, rho, e0, method: Series, return_bounces: bool, guess=None):
     auto = method.bounces is None
     length = method.max_bounces if auto else method.bounces
     dtype = e0.dtype
     zero_i = jnp.asarray(0, jnp.int32)
     # carry: E_{k-1}, running total, |E_{k-1}|, done, bounces used, growth streak, result
-    init = (e0, e0, _max_norm(e0), jnp.asarray(False), zero_i, zero_i, RESULTS.successful)
+    if guess is None:
+        init = (e0, e0, _max_norm(e0), jnp.asarray(False), zero_i, zero_i, RESULTS.successful)
+    else:
+        # E = guess + the bounces of its residual: E - guess = r + A (E - guess)
+        r = e0 + operator.matvec(rho * guess) - guess
+        init = (r, guess + r, _max_norm(r), jnp.asarray(False), zero_i, zero_i, RESULTS.successful)
 
     def bounce(carry):
         e_prev, total, a_prev, _, used, streak, _ = carry
@@ -224,7 +229,7 @@ def _series(operator, rho, e0, method: Series, return_bounces: bool):
         result = RESULTS.where(done, result, RESULTS.max_bounces_reached)
     # a diverging sum can overflow before it is caught
     result = RESULTS.where(jnp.all(jnp.isfinite(total)), result, RESULTS.nonfinite)
-    return total.astype(dtype), used, result, per_bounce, used
+    return total.astype(dtype), used, result, per_bounce, used + (0 if guess is None else 1)
 
 
 def _gmres(fn, b, method: LinearSolve):
@@ -260,9 +265,9 @@ def _linear_solve(operator, rho, e0, method: LinearSolve):
 
 @eqx.filter_jit
 @eqx.debug.assert_max_traces(max_traces=None)
-def _solve(operator, rho, e0, method, return_bounces: bool, throw: bool) -> InterreflectionSolution:
+def _solve(operator, rho, e0, method, return_bounces: bool, throw: bool, guess=None) -> InterreflectionSolution:
     if isinstance(method, Series):
-        total, used, result, per_bounce, steps = _series(operator, rho, e0, method, return_bounces)
+        total, used, result, per_bounce, steps = _series(operator, rho, e0, method, return_bounces, guess)
     else:
         total, used, result, per_bounce, steps = _linear_solve(operator, rho, e0, method)
     if throw:
@@ -285,6 +290,7 @@ def solve_interreflection(
     method: Series | LinearSolve = Series(),
     return_bounces: bool = False,
     throw: bool = True,
+    guess: Float[Array, " n"] | None = None,
 ) -> InterreflectionSolution:
     """Total illuminance E = E0 + indirect at the mesh points.
 
@@ -293,7 +299,10 @@ def solve_interreflection(
     `Series(...)` or `LinearSolve(...)`.  return_bounces: also return the
     per-bounce contributions E_k (Series only).  throw: raise (through
     `eqx.error_if`) unless the result is successful; with throw=False inspect
-    `solution.result`.  Works inside jit and under jax.grad w.r.t. rho and E0.
+    `solution.result`.  guess: a warm start for "auto" `Series` (`nishita_jax.warmstart`):
+    the series then sums the bounces of the guess's residual, with the same
+    stopping rule, and `bounces_used` counts those; per_bounce holds them.  A
+    fixed K and a linear solve ignore it.  Works inside jit and under jax.grad w.r.t. rho and E0.
     """
     if not isinstance(method, (Series, LinearSolve)):
         raise SolveError(f"method must be Series(...) or LinearSolve(...), got {type(method).__name__}")
@@ -307,6 +316,12 @@ def solve_interreflection(
         raise SolveError(f"rho must have shape ({n},), got {rho.shape}")
     if E0.shape != (n,):
         raise SolveError(f"E0 must have shape ({n},), got {E0.shape}")
+    if guess is not None:
+        guess = jnp.asarray(guess)
+        if guess.shape != (n,):
+            raise SolveError(f"guess must have shape ({n},), got {guess.shape}")
+        # a fixed K means the K-bounce sum itself, which a guess would change
+        guess = guess.astype(dtype) if isinstance(method, Series) and method.bounces is None else None
     # a Python float option would be static under filter_jit: make it traced
     method = eqx.tree_at(lambda m: m.rtol, method, jnp.asarray(method.rtol, dtype))
-    return _solve(operator, rho.astype(dtype), E0.astype(dtype), method, bool(return_bounces), bool(throw))
+    return _solve(operator, rho.astype(dtype), E0.astype(dtype), method, bool(return_bounces), bool(throw), guess)
