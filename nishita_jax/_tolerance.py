@@ -25,6 +25,9 @@ class Tolerance:
     ray_offset: float = 1e-7
     #: an area below this (times the squared length scale) is no area at all.
     area: float = 1e-14
+    #: relative to the mesh width: a solid this close above a face covers it
+    #: (no mesh points under it), as if it rested on it.
+    contact: float = 1e-2
 
 
 TOL = Tolerance()

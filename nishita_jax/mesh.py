@@ -21,8 +21,9 @@ for the bilinear lookup.
 What a point stands for is the part of its dual cell that (a) lies on the
 face and inside the room, (b) is not covered, and (c) has a reflectance above
 zero.  A part is *covered* when a point lifted off it along the receiving
-normal (by ``TOL.ray_offset`` times the scene's length scale) lies strictly
-inside another solid or outside the room (for a solid crossing the face's plane:
+normal (by ``TOL.ray_offset`` times the scene's length scale, or by anything up
+to ``TOL.contact`` times the mesh width: a desk a micron above the floor
+covers it) lies strictly inside another solid or outside the room (for a solid crossing the face's plane:
 its cross-section there): the floor under a desk, the desk's
 underside on the floor, the back of a bookcase against a wall.  Such parts
 neither receive nor reflect, and the paper's remark that faces of low
@@ -561,6 +562,27 @@ def _plane_lines(
     return lines, lifted
 
 
+def _rests_on(lifted_lo: Float[NDArray, " Q"], lifted_hi: Float[NDArray, " Q"], span: float, tol: float) -> bool:
+    """Is the face's plane, lifted by some lambda in [lo, lo + span], strictly inside all a solid's parallel planes?
+
+    lifted_lo/hi: the planes' values F at the two lifts (`_plane_lines`); F is
+    linear in lambda, so the lifts inside form an interval.
+    """
+    if span <= 0.0:
+        return bool(np.all(lifted_lo < -tol))
+    slope = (lifted_hi - lifted_lo) / span
+    room = -tol - lifted_lo  # F < -tol  <=>  slope * x < room, x in [0, span]
+    lo, hi = 0.0, span
+    for s_, r_ in zip(slope, room):
+        if s_ > 0.0:
+            hi = min(hi, r_ / s_)
+        elif s_ < 0.0:
+            lo = max(lo, r_ / s_)
+        elif r_ <= 0.0:
+            return False
+    return lo < hi or (lo == hi and bool(np.all(slope * lo < room)))
+
+
 def build_mesh(scene: Scene, width: float | None = None) -> Mesh:
     """Mesh the faces of a scene that reflect light (paper §3.4).
 
@@ -592,6 +614,11 @@ def build_mesh(scene: Scene, width: float | None = None) -> Mesh:
     reflect = dict(scene.materials)
     length = scene.length_scale
     lift = TOL.ray_offset * length
+    # a solid hovering less than this above a face covers it as if it rested on
+    # it: light cannot get under it beyond a sliver far narrower than a cell,
+    # and a node under it would feed its darkness into the bilinear lookup of
+    # points just outside its foot
+    contact = max(lift, TOL.contact * width)
     tol = TOL.on_surface * length
     patches_of = _patch_faces(scene)
     room = scene.room
@@ -655,11 +682,13 @@ def build_mesh(scene: Scene, width: float | None = None) -> Mesh:
             f = poly @ rp[:, :3].T + rp[:, 3]
             if np.all(f <= tol):
                 # inside the room, unless pressed against its boundary (a bookcase's back)
-                on = np.all(np.abs(f) <= tol, axis=0)
+                on = np.all(np.abs(f) <= max(tol, contact), axis=0)
                 clipped = None if np.any(on & (rp[:, :3] @ normal > 0.0)) else q
             else:
                 lines, lifted = _plane_lines(rp, origin, eu, ev, normal, lift)
-                clipped = None if np.any(lifted > tol) else _clip_polygon_2d(q, lines)
+                # F is linear in the lift: outside at some lift up to `contact` iff outside at an end
+                outside = np.any(lifted > tol) or np.any(_plane_lines(rp, origin, eu, ev, normal, contact)[1] > tol)
+                clipped = None if outside else _clip_polygon_2d(q, lines)
             if clipped is None or _area_2d(clipped) <= TOL.area * length**2:
                 stats["faces_covered"].append((si, k))
                 continue
@@ -703,13 +732,13 @@ def build_mesh(scene: Scene, width: float | None = None) -> Mesh:
         area_bright = np.bincount(pieces.owner, pieces.areas(), minlength=n_nodes)
 
         # covering solids: their cross-section with the face's plane
-        near = np.all(boxes[:, 0] <= poly.max(axis=0) + lift, axis=1) & np.all(boxes[:, 1] >= poly.min(axis=0) - lift, axis=1)
+        near = np.all(boxes[:, 0] <= poly.max(axis=0) + contact, axis=1) & np.all(boxes[:, 1] >= poly.min(axis=0) - contact, axis=1)
         near &= ~is_room
         near[si] = False
         for sj in np.nonzero(near)[0]:
             other = surfaces[sj]
             lines, lifted = _plane_lines(other.polyhedron.planes, origin, eu, ev, normal, lift)
-            if not np.all(lifted < -tol):
+            if not _rests_on(lifted, _plane_lines(other.polyhedron.planes, origin, eu, ev, normal, contact)[1], contact - lift, tol):
                 continue
             foot = _clip_polygon_2d(keep, lines)
             if foot is None or _area_2d(foot) <= min_area:

@@ -480,12 +480,27 @@ def test_boxes_side_by_side_hide_only_where_they_touch():
     assert on_mat.sum() == 5 * 4 and np.all(names[on_mat] == "rug") and np.all(names[~on_mat] == "desk")
 
 
-def test_a_gap_larger_than_the_tolerance_is_not_contact():
+def test_a_gap_larger_than_the_contact_tolerance_is_not_contact():
     room = box_room([0, 0, 0], [4, 3, 2.5])
-    lifted = box_solid([1, 1, 1e-3], [2, 2, 0.7])
+    lifted = box_solid([1, 1, 1e-2], [2, 2, 0.7])  # 1 cm: 4 % of W = 0.25 m, above TOL.contact
     mesh = build_mesh(Scene(materials=MATERIALS, room=room, solids=(lifted,)), width=0.25)
     assert mesh.area[face_points(mesh, 0, 4)].sum() == pytest.approx(12.0, rel=1e-13)
     assert mesh.area[face_points(mesh, 1, 4)].sum() == pytest.approx(1.0, rel=1e-13)
+
+
+@pytest.mark.parametrize("gap", [1e-6, 1e-3, 2e-3])
+def test_a_solid_hovering_within_the_contact_tolerance_rests_on_the_face(gap):
+    """Regression: a desk 1 um above the floor left nodes under it, which then darkened sensors by its foot."""
+    room = box_room([0, 0, 0], [4, 3, 2.5])
+    lifted = box_solid([1, 1, gap], [2, 2, 0.7])
+    mesh = build_mesh(Scene(materials=MATERIALS, room=room, solids=(lifted,)), width=0.25)
+    assert TOL.contact * 0.25 > gap
+    assert mesh.area[face_points(mesh, 0, 4)].sum() == pytest.approx(11.0, rel=1e-12)  # the floor less the desk's foot
+    assert len(face_points(mesh, 1, 4)) == 0  # and the desk's underside is gone too
+    # a thin solid lying in the gap is still caught: lifts in between are tried, not only the ends
+    rug = box_solid([1, 1, 1e-6], [2, 2, 5e-4])
+    mesh = build_mesh(Scene(materials=MATERIALS, room=room, solids=(rug,)), width=0.25)
+    assert mesh.area[face_points(mesh, 0, 4)].sum() == pytest.approx(11.0, rel=1e-12)
 
 
 def test_furnished_room_mesh_is_fast_and_finite():

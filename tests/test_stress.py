@@ -222,10 +222,9 @@ def test_desk_a_micron_above_the_floor_is_finite():
         assert abs(bal) < 0.03, bal
 
 
-@pytest.mark.xfail(strict=True, reason="mesh: a desk 1 um above the floor uncovers the floor under it; the bilinear "
-                                       "indirect of a floor sensor 0.1 m from the desk's foot then mixes in the dark "
-                                       "nodes under the desk: 138 -> 83 lux (-40 %) at W = 0.5")
 def test_desk_a_micron_above_the_floor_reads_as_on_it():
+    """Regression: the floor under a desk 1 um up was meshed, and a floor sensor 0.1 m from the desk's
+    foot interpolated the dark nodes under it: 138 -> 83 lux (-40 %) at W = 0.5 (mesh.py, TOL.contact)."""
     on = _balance(bench.coincident_desk(0.0))[0]
     lifted = _balance(bench.coincident_desk(1e-6))[0]
     np.testing.assert_allclose(lifted.sensor_total, on.sensor_total, rtol=0.01)
