@@ -157,8 +157,12 @@ def test_quick_checks_the_targets(quick):
         w1 = data["workloads"]["W1"]
         assert w1["cold_empty_cache_s"] > 0 and 0 < w1["rms"] < 0.2
     w4 = data["workloads"]["W4"]
-    assert w4["check_rel"] < 1e-9  # reusing the geometry gives the answer a fresh solve gives
+    # reusing the geometry gives the answer a fresh solve gives, exactly with the same cold series,
+    # and within the series' tolerance (rtol 1e-3 of the largest E) from the warm start in float32
+    assert w4["float64"]["check_rel"] < 1e-9
+    assert w4["check_rel"] < 1e-2
     assert w4["after_first_max_s"] < w4["prepare_s"]
+    assert w4["after_first_median_s"] < w4["float64"]["after_first_median_s"]
 
 
 def test_quick_float32_agrees(quick):
