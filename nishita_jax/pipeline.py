@@ -143,7 +143,8 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
     lap("form_factors")
 
     T = len(targets.points)
-    idx, w, gather_targets, rows = target_weights(mesh, positions, targets, target_face, covered, occluders, length_scale=scale, shadows=shadows)
+    idx, w, gather_targets, rows = target_weights(mesh, positions, targets, target_face, covered, occluders, length_scale=scale, shadows=shadows,
+                                                  surfaces=scene.surfaces)
     stats["targets"] = {"interpolated": int(T - len(gather_targets)), "gathered": int(len(gather_targets))}
     lap("sensors")
 

@@ -1,11 +1,20 @@
 """Sensors and grid points: where they are, and how they read the mesh.
 
-A sensor or grid point that lies on a meshed face reads that face's indirect
-illuminance by bilinear interpolation of the face's mesh points (the paper's
-eqs. 11-13); any other point (in the air, on a face of reflectance 0, on a
-covered part) gathers from every mesh point it can see, with the same form
-factors as the mesh itself.  Both are linear maps computed once from the
-geometry.
+A sensor gathers its indirect illuminance from every mesh point it can see,
+with the same form factors as the mesh itself (exact near field included): a
+final gather, exact for the mesh's radiosities.  A grid point that lies on a
+meshed face reads that face's indirect illuminance by bilinear interpolation
+of the face's mesh points (the paper's eqs. 11-13), which costs 4 products
+instead of n; any other grid point (in the air, on a face of reflectance 0, on
+a covered part, in a cell with a corner missing) gathers like a sensor.  Both
+are linear maps computed once from the geometry.
+
+Why sensors gather: the indirect illuminance is not bilinear within a cell
+where the hemisphere changes fast, at the foot of a solid.  In the day room a
+desk-top sensor 5 cm from a terminal read 8 % high by interpolation (at a
+0.12 m mesh; 4 % at 0.25 m) and 0.3 % off by the gather, against Mitsuba 3
+and against a Monte Carlo gather of nishita-jax's own mesh values; the RMS
+over the room's 31 sensors fell from 1.9 % to 0.55 %.
 """
 
 from __future__ import annotations
@@ -122,14 +131,40 @@ def _at_node(mesh, idx: NDArray) -> NDArray:
     return (idx >= 0) & (np.linalg.norm(mesh.points[safe] - node, axis=-1) <= 1e-6 * size)
 
 
+def off_edges(surfaces, points: Float[NDArray, "T 3"], normals: Float[NDArray, "T 3"], *, length_scale: float) -> Float[NDArray, "T 3"]:
+    """`points` moved 1e-6 of the length scale off every face plane through them but their own.
+
+    A point exactly on an edge lies in the plane of the adjacent face, which
+    it then sees edge-on: the gather's exact factor of that face is 0 there
+    and jumps to its full value a micron away (a floor sensor in a room corner
+    read 97 lux instead of 148).  The step goes to the free side of each such
+    plane (into the room, out of a solid), where the limit is taken.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    nrm = np.asarray(normals, dtype=np.float64)
+    tol = TOL.on_surface * length_scale
+    move = np.zeros_like(pts)
+    for surf in surfaces:
+        planes = surf.polyhedron.planes
+        f = pts @ planes[:, :3].T + planes[:, 3]
+        # a face's plane counts only where the point is on the surface itself (for a
+        # solid: not outside it), not where the plane merely extends through it
+        on = np.all(f <= tol, axis=1, keepdims=True)
+        through = on & (np.abs(f) <= tol) & (np.abs(nrm @ planes[:, :3].T) < 1.0 - 1e-9)
+        free = -planes[:, :3] if surf.is_room else planes[:, :3]
+        move += through.astype(np.float64) @ free
+    return pts + 10.0 * TOL.ray_offset * length_scale * move
+
+
 def target_weights(mesh, positions: Float[NDArray, "n 3"], targets: Targets, target_face: NDArray, covered: NDArray, occluders, *, length_scale: float,
-                   shadows: bool = True):
+                   shadows: bool = True, gather_sensors: bool = True, surfaces=None):
     """The two linear maps from mesh values to target indirect illuminance.
 
     Returns (index (T,4), weight (T,4)): bilinear weights on the indirect
     illuminance of the mesh points, zero rows for gathered targets; and
-    (gather_targets (Tg,), rows (Tg, n)): for the targets off the meshed faces,
-    indirect = rows @ (rho * E) over the mesh points they see.
+    (gather_targets (Tg,), rows (Tg, n)): for the sensors (unless
+    gather_sensors=False, the paper's lookup) and the grid points off the
+    meshed faces, indirect = rows @ (rho * E) over the mesh points they see.
     """
     from .formfactor import gather_matrix
     from .mesh import interpolation_cells, interpolation_weights
@@ -139,6 +174,12 @@ def target_weights(mesh, positions: Float[NDArray, "n 3"], targets: Targets, tar
     idx = np.zeros((T, 4), dtype=np.int64)
     w = np.zeros((T, 4))
     on_face = target_face >= 0
+    if gather_sensors:
+        # a sensor is one point, read once per evaluation: the final gather costs
+        # n products, not 4, and is exact for the mesh's radiosities where
+        # the bilinear lookup is not (at the foot of a solid the indirect falls
+        # within a cell: +8 % at a desk top 5 cm from a terminal, bilinear)
+        on_face[: targets.n_sensors] = False
     if on_face.any():
         # eq. (11) needs all four corners of the subsurface at their nodes; where
         # one is missing or was moved off its node (covered by a solid, or dark)
@@ -150,13 +191,15 @@ def target_weights(mesh, positions: Float[NDArray, "n 3"], targets: Targets, tar
         idx[on_face], w[on_face] = interpolation_weights(mesh, target_face[on_face], targets.points[on_face])
     gather_targets = np.nonzero(~on_face)[0]
     if len(gather_targets) and mesh.n:
+        at = targets.points[gather_targets]
+        if surfaces is not None:
+            at = off_edges(surfaces, at, targets.normals[gather_targets], length_scale=length_scale)
         if shadows:
-            visible = visibility_to_points(occluders, targets.points[gather_targets], positions, mesh.normals,
-                                           length_scale=length_scale)
+            visible = visibility_to_points(occluders, at, positions, mesh.normals, length_scale=length_scale)
         else:
             visible = np.ones((len(gather_targets), mesh.n), dtype=bool)
         visible &= ~covered[gather_targets, None]
-        rows = gather_matrix(targets.points[gather_targets], targets.normals[gather_targets], mesh, visible)
+        rows = gather_matrix(at, targets.normals[gather_targets], mesh, visible)
     else:
         rows = np.zeros((len(gather_targets), mesh.n))
     return idx, w, gather_targets, rows

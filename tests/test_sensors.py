@@ -57,3 +57,67 @@ def test_a_sensor_covered_by_a_solid_reads_no_light(name):
     assert r.sensor_direct[k] == 0.0
     assert abs(r.sensor_indirect[k]) < 1e-9 * r.sensor_total.max()
     assert np.all(np.isfinite(r.sensor_total))
+
+
+def _own_monte_carlo(scene, prepared, result, k, rays=20000, seed=0):
+    """E_indirect at sensor k by cosine-weighted rays that read nishita-jax's own surfaces:
+    rho (exact direct + interpolated indirect) / pi at each hit; no mesh, no form factor."""
+    from nishita_jax.pipeline import _owner_of_points
+    from nishita_jax.render import _hit_reflectance, _patch_faces, cast_rays, face_reflectance, interpolate_indirect, surface_face_offsets
+    from nishita_jax.shadows import direct_illuminance
+
+    s = scene.sensors[k]
+    o, n = np.asarray(s.position, float), np.asarray(s.normal, float) / np.linalg.norm(s.normal)
+    rng = np.random.default_rng(seed)
+    u1, u2 = rng.random(rays), rng.random(rays)
+    a = np.cross(n, [1.0, 0, 0] if abs(n[0]) < 0.9 else [0, 1.0, 0])
+    a /= np.linalg.norm(a)
+    b = np.cross(n, a)
+    d = (np.sqrt(u1) * np.cos(2 * np.pi * u2))[:, None] * a + (np.sqrt(u1) * np.sin(2 * np.pi * u2))[:, None] * b \
+        + np.sqrt(1 - u1)[:, None] * n
+    hit = cast_rays(scene.surfaces, np.repeat((o + 1e-6 * n)[None], rays, 0), d)
+    assert hit.hit.all()
+    direct = direct_illuminance(hit.point, hit.normal, scene.lights, [x.polyhedron for x in scene.solids],
+                                owner=_owner_of_points(scene, hit.surface), length_scale=scene.length_scale)
+    e = np.asarray(direct.total) + interpolate_indirect(prepared.mesh, result.mesh_indirect, hit.global_face, hit.point)
+    rho = _hit_reflectance(scene, hit, face_reflectance(scene), _patch_faces(scene, scene.surfaces, surface_face_offsets(scene.surfaces)))
+    value = rho * e
+    return value.mean(), value.std() / np.sqrt(rays)
+
+
+def test_a_sensor_at_the_foot_of_a_solid_gathers(monkeypatch):
+    """Regression: bilinear interpolation read a desk-top sensor 5 cm from a terminal 8 % high (day room);
+    the final gather agrees with a Monte Carlo gather of the same mesh values."""
+    from helpers import fit_room_toml
+    from nishita_jax import pipeline
+    from nishita_jax.scenefile import loads_scene
+
+    extra = ('[[solid]]\nname = "terminal"\nmin = [1.3, 1.1, 0.75]\nmax = [1.7, 1.5, 1.15]\nmaterial = "desk"\n')
+    sensors = [("foot of the terminal", (1.25, 1.3, 0.75), (0, 0, 1), None), ("open desk", (2.0, 1.3, 0.75), (0, 0, 1), None)]
+    scene = loads_scene(fit_room_toml(sensors=sensors, extra=extra))
+    prepared = pipeline.prepare(scene, width=0.25)
+    result = pipeline.evaluate(prepared)
+    for k in range(2):
+        mc, err = _own_monte_carlo(scene, prepared, result, k)
+        # bilinear: 116.7 against 106.3 +- 0.4 at the foot (+10 %)
+        assert abs(result.sensor_indirect[k] - mc) < 4 * err + 0.01 * mc, (k, result.sensor_indirect[k], mc, err)
+    assert len(prepared.arrays.gather_targets) >= 2  # both sensors gather
+
+
+def test_off_edges_moves_into_the_room_and_out_of_solids_only_on_their_faces():
+    from nishita_jax import bench
+    from nishita_jax.sensors import off_edges
+
+    desk = [{"name": "desk", "min": [1.0, 1.0, 0.0], "max": [2.0, 1.8, 0.72], "material": "uniform"}]
+    scene = bench.closed_room_scene(solid=desk)
+    pts = np.array([[0.0, 0.0, 0.0], [1.5, 1.0, 0.0], [1.0, 1.4, 0.72], [2.0, 2.0, 1.0]])
+    nrm = np.array([[1.0, 0, 0], [0, 0, 1.0], [-1.0, 0, 0], [0, 0, 1.0]])
+    moved = off_edges(scene.surfaces, pts, nrm, length_scale=scene.length_scale)
+    step = np.sign(moved - pts)
+    # room corner on the wall x=0: up off the floor and along +y off the wall y=0 (not -z: the
+    # desk's bottom plane z=0 passes through the corner, but the corner is not on the desk)
+    np.testing.assert_array_equal(step[0], [0, 1, 1])
+    np.testing.assert_array_equal(step[1], [0, -1, 0])  # floor at the desk's foot: away from the desk
+    np.testing.assert_array_equal(step[2], [0, 0, 1])  # desk side edge: above the desk top
+    np.testing.assert_array_equal(step[3], [0, 0, 0])  # mid-air: unmoved
+    assert np.abs(moved - pts).max() < 1e-5 * scene.length_scale
