@@ -174,6 +174,12 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
     return Prepared(scene, mesh, targets, arrays, operator, operator_unshadowed, material_names, light_names, seconds, stats, basis)
 
 
+def _warm(basis, method) -> bool:
+    """Does this solve start from the basis' guess?  Only an "auto" series: a fixed K is the
+    K-bounce sum itself, and a linear solve needs no start."""
+    return basis is not None and isinstance(method, Series) and method.bounces is None
+
+
 def illuminance_model(arrays: ModelArrays, operator, rho_materials: Float[Array, " M"], light_scale: Float[Array, " L"], method,
                       basis=None):
     """Pure JAX: (E at mesh points, E0 at mesh points, direct, indirect at targets, solution).
@@ -187,9 +193,7 @@ def illuminance_model(arrays: ModelArrays, operator, rho_materials: Float[Array,
 
     rho = rho_materials[arrays.point_material]
     e0 = light_scale @ arrays.direct_mesh
-    guess = None
-    if basis is not None and isinstance(method, Series) and method.bounces is None:
-        guess = basis_guess(basis, rho_materials, light_scale, e0)
+    guess = basis_guess(basis, rho_materials, light_scale, e0) if _warm(basis, method) else None
     sol = solve_interreflection(operator, rho, e0, method=method, throw=False, guess=guess)
     indirect_mesh = sol.total - e0
     direct_t = light_scale @ arrays.direct_targets
@@ -310,7 +314,7 @@ def evaluate(prepared: Prepared, reflectance: dict[str, float] | None = None, li
     total, e0, d_t, i_t, sol = _model_jit(prepared.arrays, prepared.operator, rho, scale, method, prepared.basis)
     code = _result_name(sol)
     name = type(method).__name__
-    if prepared.basis is not None and isinstance(method, Series) and method.bounces is None:
+    if _warm(prepared.basis, method):
         name += " (warm start)"
     bounces = int(np.asarray(sol.bounces_used))
     if code == "max_bounces_reached" and isinstance(method, Series) and method.bounces is None:
