@@ -856,11 +856,13 @@ def visibility_to_points(
     normals: Float[NDArray, "n 3"],
     *,
     length_scale: float,
+    workers: int | None = None,
 ) -> Bool[NDArray, "S n"]:
     """(S, n) bool: can source s (a sensor or grid point) see mesh point j?
 
     True also where mesh point j does not face the source
-    (n_j.(s - p_j) <= eta), whose form factor is zero.
+    (n_j.(s - p_j) <= eta), whose form factor is zero.  Row blocks run on
+    `workers` threads as in `visibility_matrix` (the result does not depend on it).
     """
     src = _check_points("sources", sources)
     p = _check_points("points", points)
@@ -877,16 +879,26 @@ def visibility_to_points(
     codes_s, codes_p = _outcodes(occluders, src), _outcodes(occluders, p)
     behind_p = _behind(occluders, p, nrm, eta)
     own = np.einsum("ij,ij->i", nrm, p)
-    counts = _Counts()
     rows_per = max(1, (1 << 16) // len(p))
-    for s0 in range(0, len(src), rows_per):
+    starts = list(range(0, len(src), rows_per))
+
+    def one_block(s0: int) -> None:
         s1 = min(s0 + rows_per, len(src))
         need = src[s0:s1] @ nrm.T > own[None, :] + eta
         need &= ~_all_culled(codes_s[s0:s1], codes_p, None, behind_p)
         r, c = np.nonzero(need)
         if len(r) == 0:
-            continue
+            return
         ii = r + s0
         ends = None if frame is None else (ends_s, ii, ends_p, c)
-        out[ii, c] = ~_resolve(occluders, np.take(src, ii, axis=0), np.take(p, c, axis=0), ends, eps, eta, frame, counts)
+        # each block writes only its own rows of `out`
+        out[ii, c] = ~_resolve(occluders, np.take(src, ii, axis=0), np.take(p, c, axis=0), ends, eps, eta, frame, _Counts())
+
+    workers = max(1, min(int(workers) if workers is not None else (os.cpu_count() or 1), len(starts)))
+    if workers > 1:
+        with concurrent.futures.ThreadPoolExecutor(workers) as pool:
+            list(pool.map(one_block, starts))
+    else:
+        for s0 in starts:
+            one_block(s0)
     return out
