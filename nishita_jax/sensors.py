@@ -6,15 +6,21 @@ final gather, exact for the mesh's radiosities.  A grid point that lies on a
 meshed face reads that face's indirect illuminance by bilinear interpolation
 of the face's mesh points (the paper's eqs. 11-13), which costs 4 products
 instead of n; any other grid point (in the air, on a face of reflectance 0, on
-a covered part, in a cell with a corner missing) gathers like a sensor.  Both
-are linear maps computed once from the geometry.
+a covered part, in a cell with a corner missing, or within `NEAR_SURFACE_CELLS`
+mesh widths of another surface) gathers like a sensor.  Both are linear maps
+computed once from the geometry.
 
 Why sensors gather: the indirect illuminance is not bilinear within a cell
 where the hemisphere changes fast, at the foot of a solid.  In the day room a
 desk-top sensor 5 cm from a terminal read 8 % high by interpolation (at a
 0.12 m mesh; 4 % at 0.25 m) and 0.3 % off by the gather, against Mitsuba 3
 and against a Monte Carlo gather of nishita-jax's own mesh values; the RMS
-over the room's 31 sensors fell from 1.9 % to 0.55 %.
+over the room's 31 sensors fell from 1.9 % to 0.55 %.  The same holds for
+grid points next to another surface (a floor point beside a desk, a wall point
+in a room corner), which is where nearly all of the lookup's error lies: on the
+W2 surfaces of the bench at a 0.12 m mesh, the 11 % of points within one mesh
+width of another surface had 0.86 % RMS error by the lookup and 0.43 % by the
+gather, the others 0.24 % either way.
 """
 
 from __future__ import annotations
@@ -27,7 +33,13 @@ from ._tolerance import TOL
 from ._types import Float, NDArray
 from .scene import Scene
 
-__all__ = ["Targets", "scene_targets", "targets_on_faces", "target_weights"]
+__all__ = ["NEAR_SURFACE_CELLS", "Targets", "scene_targets", "targets_on_faces", "target_weights", "near_other_surface"]
+
+#: a grid point closer than this many mesh widths (of its face) to another
+#: surface gathers instead of interpolating (see the module docstring).  One
+#: width already takes nearly all of the gain (0.365 % -> 0.271 % RMS over the
+#: W2 subset at 0.12 m); 1.5 keeps a margin for points beside a solid's corner.
+NEAR_SURFACE_CELLS = 1.5
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -156,6 +168,30 @@ def off_edges(surfaces, points: Float[NDArray, "T 3"], normals: Float[NDArray, "
     return pts + 10.0 * TOL.ray_offset * length_scale * move
 
 
+def near_other_surface(surfaces, points: Float[NDArray, "T 3"], reach: Float[NDArray, " T"], *, length_scale: float) -> NDArray:
+    """Is each point closer than `reach` to a surface other than the one(s) it lies on?
+
+    The distance to a convex solid is bounded below by its largest plane
+    distance, and a point inside the convex room is as far from a face as from
+    its plane, so the test errs only towards "near" (beside a solid's corner),
+    which costs a gather and nothing in accuracy.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    tol = 1e3 * TOL.on_surface * length_scale
+    near = np.zeros(len(pts), dtype=bool)
+    for surf in surfaces:
+        planes = surf.polyhedron.planes
+        f = pts @ planes[:, :3].T + planes[:, 3]
+        if surf.is_room:
+            d = -f
+            d = np.where(np.abs(d) <= tol, np.inf, d)  # the face it lies on (and, on an edge, its neighbour)
+            near |= d.min(axis=1) < reach
+        else:
+            d = f.max(axis=1)
+            near |= (np.abs(d) > tol) & (d < reach)
+    return near
+
+
 def target_weights(mesh, positions: Float[NDArray, "n 3"], targets: Targets, target_face: NDArray, covered: NDArray, occluders, *, length_scale: float,
                    shadows: bool = True, gather_sensors: bool = True, surfaces=None):
     """The two linear maps from mesh values to target indirect illuminance.
@@ -164,7 +200,7 @@ def target_weights(mesh, positions: Float[NDArray, "n 3"], targets: Targets, tar
     illuminance of the mesh points, zero rows for gathered targets; and
     (gather_targets (Tg,), rows (Tg, n)): for the sensors (unless
     gather_sensors=False, the paper's lookup) and the grid points off the
-    meshed faces, indirect = rows @ (rho * E) over the mesh points they see.
+    meshed faces or next to another surface, indirect = rows @ (rho * E) over the mesh points they see.
     """
     from .formfactor import gather_matrix
     from .mesh import interpolation_cells, interpolation_weights
@@ -180,6 +216,12 @@ def target_weights(mesh, positions: Float[NDArray, "n 3"], targets: Targets, tar
         # the bilinear lookup is not (at the foot of a solid the indirect falls
         # within a cell: +8 % at a desk top 5 cm from a terminal, bilinear)
         on_face[: targets.n_sensors] = False
+    if on_face.any() and surfaces is not None:
+        rows = np.flatnonzero(on_face)
+        grids = mesh.faces
+        size = np.array([max(g.wu, g.wv) for g in grids])[target_face[rows]]
+        near = near_other_surface(surfaces, targets.points[rows], NEAR_SURFACE_CELLS * size, length_scale=length_scale)
+        on_face[rows[near]] = False
     if on_face.any():
         # eq. (11) needs all four corners of the subsurface at their nodes; where
         # one is missing or was moved off its node (covered by a solid, or dark)

@@ -59,6 +59,8 @@ def test_median_reference_spread():
     ref, spread = bench.median_reference({"a": np.array([1.0, 2.0]), "b": np.array([1.1, 2.0]), "c": np.array([1.0, 2.2])})
     np.testing.assert_allclose(ref, [1.0, 2.0])
     assert spread["max - min (RMS over points)"] == pytest.approx(math.sqrt((0.1**2 + 0.1**2) / 2))
+    assert spread["a vs b (RMS)"] == pytest.approx(math.sqrt((0.1**2 / 1.1**2) / 2))
+    assert spread["b vs c (RMS)"] == pytest.approx(math.sqrt((0.1**2 / 1.0 + 0.2**2 / 2.2**2) / 2))
 
 
 def test_scene_toml_round_trips():
@@ -105,7 +107,19 @@ def test_surface_grid_scene_covers_every_face():
     assert len(pts) == 2 * 48 + 2 * 40 + 2 * 30 + 12
     assert not bench._inside_solids(scene, pts, nrm).any()
     r = evaluate(prepare(scene, width=0.8))
-    assert r.prepared.stats["targets"]["gathered"] == 12  # only the workplane is off the faces
+    from nishita_jax.sensors import NEAR_SURFACE_CELLS
+
+    # the workplane is off the faces, and face points beside another wall gather too
+    gathered = np.zeros(len(pts), dtype=bool)
+    gathered[np.asarray(r.prepared.arrays.gather_targets)] = True
+    assert gathered[-12:].all()
+    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([4.0, 3.0, 2.5])
+    gap = np.minimum(pts - lo, hi - pts)[:-12]
+    gap[np.abs(gap) < 1e-9] = np.inf  # the point's own wall
+    to_other_wall = gap.min(axis=1)
+    sizes = [max(g.wu, g.wv) for g in r.prepared.mesh.faces]
+    assert gathered[:-12][to_other_wall < NEAR_SURFACE_CELLS * min(sizes)].all()
+    assert not gathered[:-12][to_other_wall >= NEAR_SURFACE_CELLS * max(sizes)].any()
     assert np.all(np.isfinite(r.target_total)) and np.all(r.target_total > 0)
 
 

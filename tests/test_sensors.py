@@ -20,6 +20,10 @@ def room(extra_sensors=()):
         {"name": "floor under the desk", "position": [0.9, 0.9, 0.0], "normal": [0, 0, 1]},
         *extra_sensors,
     ]
+    return desk_room(sensors)
+
+
+def desk_room(sensors, **extra):
     return scene_from_dict({
         "materials": {"wall": 0.6, "floor": 0.3, "desk": 0.5},
         "mesh": {"width": 0.2},
@@ -27,6 +31,7 @@ def room(extra_sensors=()):
         "solid": [{"name": "desk", "min": [0.5, 0.5, 0], "max": [1.3, 1.2, 0.7], "material": "desk"}],
         "light": [{"type": "point", "position": [1.9, 1.4, 2.2], "intensity": 400}],
         "sensor": sensors,
+        **extra,
     })
 
 
@@ -121,3 +126,34 @@ def test_off_edges_moves_into_the_room_and_out_of_solids_only_on_their_faces():
     np.testing.assert_array_equal(step[2], [0, 0, 1])  # desk side edge: above the desk top
     np.testing.assert_array_equal(step[3], [0, 0, 0])  # mid-air: unmoved
     assert np.abs(moved - pts).max() < 1e-5 * scene.length_scale
+
+
+def test_near_other_surface_finds_solids_and_room_faces_but_not_the_own_face():
+    from nishita_jax.sensors import near_other_surface
+
+    scene = room()
+    pts = np.array([
+        [1.4, 0.9, 0.0],   # floor, 0.1 from the desk's side x = 1.3
+        [2.0, 1.3, 0.0],   # floor, 0.7 from the desk and 0.5 from the wall x = 3 (beyond reach)
+        [2.9, 1.3, 0.0],   # floor, 0.1 from the wall x = 3
+        [0.9, 0.9, 0.7],   # desk top: on the desk, 1.7 below the ceiling
+        [1.5, 1.25, 2.4],  # ceiling, far from everything but its own plane
+    ])
+    near = near_other_surface(scene.surfaces, pts, np.full(len(pts), 0.3), length_scale=scene.length_scale)
+    assert list(near) == [True, False, True, False, False]
+
+
+def test_a_grid_point_beside_a_solid_gathers_and_reads_what_a_sensor_there_reads():
+    """Regression (bench W2): a floor grid point a few cm from a desk's side interpolated mesh values
+    across the steep indirect at the desk's foot; within NEAR_SURFACE_CELLS mesh widths of another
+    surface a grid point now gathers, and so reads exactly what a sensor at that point reads."""
+    at = [[1.45, 0.9, 0.0], [2.05, 1.3, 0.0]]  # 15 cm from the desk (its floor cell is whole); open floor
+    sensors = [{"name": f"s{k}", "position": p, "normal": [0, 0, 1]} for k, p in enumerate(at)]
+    grid = {"name": "g", "origin": at[0], "u": [0.6, 0.4, 0.0], "v": [0, 0, 0], "nu": 2, "nv": 1, "normal": [0, 0, 1]}
+    scene = desk_room(sensors, grid=[grid])
+    prepared = prepare(scene)
+    r = evaluate(prepared)
+    gathered = set(np.asarray(prepared.arrays.gather_targets).tolist())
+    assert 2 in gathered and 3 not in gathered  # the grid point beside the desk gathers, the open one interpolates
+    np.testing.assert_allclose(r.target_indirect[2], r.target_indirect[0], rtol=1e-12)
+    assert r.target_indirect[3] == pytest.approx(r.target_indirect[1], rel=0.02)
