@@ -68,11 +68,19 @@ def sphere_reference(scene) -> tuple[Float[NDArray, " T"], str]:
 
 
 def median_reference(finest: dict[str, NDArray]) -> tuple[NDArray, dict]:
-    """Per-point median of the finest results of the systems, and their spread about it."""
+    """Per-point median of the finest results of the systems, and their spread about it.
+
+    The spread also holds each pair of systems against each other: a system's
+    error against the median is lowered by its own vote in it, its error
+    against another system is not.
+    """
     names = sorted(finest)
     stack = np.stack([np.asarray(finest[k], dtype=np.float64) for k in names])
     ref = np.median(stack, axis=0)
     spread = {f"{k} vs reference (RMS)": _rms(relative_errors(stack[i], ref)) for i, k in enumerate(names)}
+    for i in range(len(names)):
+        for j in range(i + 1, len(names)):
+            spread[f"{names[i]} vs {names[j]} (RMS)"] = _rms(relative_errors(stack[i], stack[j]))
     spread["max - min (RMS over points)"] = _rms((stack.max(axis=0) - stack.min(axis=0)) / np.maximum(np.abs(ref), 1e-3 * np.abs(ref).max()))
     return ref, spread
 
