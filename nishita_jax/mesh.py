@@ -37,10 +37,13 @@ zero is subtracted from a piece by splitting it along the edges of that convex
 polygon.  The area weight is the pieces' total area, so on every face the
 weights add up to the area that is uncovered and reflects, to rounding.
 
-A point takes the material of the last patch whose region reaches its node
-(closed, with tolerance), else that of the face; a node outside all its
-pieces is moved to the centroid of its largest piece and takes that piece's
-material.  ``cell_polygons`` holds each point's dual cell clipped to the face
+A node has one point per material among its pieces: a cell that a patch
+edge crosses gives two points, each standing for its own material's pieces,
+so that every material reflects over exactly its own area.  A point stands at
+its node when the node lies in one of its pieces (closed, with tolerance),
+else at the centroid of its largest piece.  The bilinear lookup reads the
+node's point of largest area (illuminance, unlike radiosity, is continuous
+across a patch edge).  ``cell_polygons`` holds each point's dual cell clipped to the face
 and room (convex); its area exceeds the area weight where part of it is
 covered, dark, or off a bright patch on a dark face.  ``piece_polygons``
 (with ``piece_owner``) holds the exact pieces, whose areas per point are the
@@ -596,8 +599,10 @@ def build_mesh(scene: Scene, width: float | None = None) -> Mesh:
     examined; ``nodes_off_face``, ``nodes_dark`` and ``nodes_covered``, nodes
     dropped because their dual cell misses the face, is all of reflectance
     0, or is all covered; ``points_moved``, points placed at a centroid
-    because their node lies off the face, in a dark patch or in a covered
-    part; ``area_covered`` and ``area_dark`` in m^2.
+    because their node lies off the face, in a dark patch, in a covered
+    part or outside their material's pieces; ``points_split``, points added
+    because a patch edge crosses a cell (one point per node and material);
+    ``area_covered`` and ``area_dark`` in m^2.
     """
     if width is None:
         width = scene.mesh.width
@@ -634,6 +639,7 @@ def build_mesh(scene: Scene, width: float | None = None) -> Mesh:
         "nodes_dark": 0,
         "nodes_covered": 0,
         "points_moved": 0,
+        "points_split": 0,
         "area_covered": 0.0,
         "area_dark": 0.0,
     }
@@ -759,38 +765,46 @@ def build_mesh(scene: Scene, width: float | None = None) -> Mesh:
             stats["faces_covered"].append((si, k))
             continue
 
-        # where each point stands and which material it takes
+        # where each point stands and which material it takes: one point per
+        # node and material, so that a cell straddling a patch edge reflects
+        # each material over its own area (one material per node put half a
+        # row of cells on the wrong side of every edge on a node line: the
+        # window of the computer room read 12 % too large at a 0.1 m mesh)
         big = areas > min_area
         pieces, areas = pieces.select(big), areas[big]
+        key = pieces.owner * len(tags) + pieces.tag
+        units, unit_of = np.unique(key, return_inverse=True)
+        unit_node, unit_tag = units // len(tags), units % len(tags)
+        n_units = len(units)
         # the weight is the area of the pieces kept, so that they account for it exactly
-        area_node = np.bincount(pieces.owner, areas, minlength=n_nodes)
+        unit_area = np.bincount(unit_of, areas, minlength=n_units)
         inside = pieces.contain_origin(tol)
-        tag_at_node = np.full(n_nodes, -1, np.int64)
-        np.maximum.at(tag_at_node, pieces.owner[inside], pieces.tag[inside])
-        order = np.lexsort((areas, pieces.owner))
-        last = order[np.r_[pieces.owner[order][1:] != pieces.owner[order][:-1], True]]
-        largest_tag = np.full(n_nodes, -1, np.int64)
-        largest_tag[pieces.owner[last]] = pieces.tag[last]
-        largest_at = np.zeros((n_nodes, 2))
-        largest_at[pieces.owner[last]] = pieces.centroids()[last]
-        moved = kept & (tag_at_node < 0)
+        at_node = np.zeros(n_units, dtype=bool)
+        at_node[unit_of[inside]] = True
+        order = np.lexsort((areas, unit_of))
+        last = order[np.r_[unit_of[order][1:] != unit_of[order][:-1], True]]
+        largest_at = np.zeros((n_units, 2))
+        largest_at[unit_of[last]] = pieces.centroids()[last]
+        moved = ~at_node
         stats["points_moved"] += int(np.sum(moved))
+        stats["points_split"] += int(n_units - len(np.unique(unit_node)))
         local = np.where(moved[:, None], largest_at, 0.0)
-        tag = np.where(moved, largest_tag, tag_at_node)
 
-        sel = np.nonzero(kept)[0]
-        m = len(sel)
-        pos2 = centres[sel] + local[sel]
+        m = n_units
+        pos2 = centres[unit_node] + local
         points = origin + pos2 @ basis
-        mat = np.array([material_id[t] for t in tags], dtype=np.int64)[tag[sel]]
-        # the convex dual cell clipped to the face, for each kept node
+        mat = np.array([material_id[t] for t in tags], dtype=np.int64)[unit_tag]
+        # the convex dual cell clipped to the face, for each point (shared by a node's points)
         cell_of = -np.ones(n_nodes, np.int64)
         cell_of[cells.owner] = np.arange(len(cells))
-        cv = cells.verts[cell_of[sel]] + centres[sel][:, None, :]
+        cv = cells.verts[cell_of[unit_node]] + centres[unit_node][:, None, :]
         polys3 = origin + cv @ basis
+        # the lookup reads a node's largest point: E is continuous across a patch edge
+        by_area = np.lexsort((unit_area, unit_node))
+        top = by_area[np.r_[unit_node[by_area][1:] != unit_node[by_area][:-1], True]]
         node_index = -np.ones((nu + 1, nv + 1), np.int64)
-        node_index[ii[sel], jj[sel]] = n_points + np.arange(m)
-        piece_owner = node_index.ravel()[pieces.owner]
+        node_index[ii[unit_node[top]], jj[unit_node[top]]] = n_points + top
+        piece_owner = n_points + unit_of
         piece3 = origin + (pieces.verts + centres[pieces.owner][:, None, :]) @ basis
         face_id = len(grids)
         grids.append(
@@ -804,16 +818,16 @@ def build_mesh(scene: Scene, width: float | None = None) -> Mesh:
             dict(
                 points=points,
                 normals=np.broadcast_to(normal, (m, 3)),
-                area=area_node[sel],
+                area=unit_area,
                 material=mat,
                 face=np.full(m, face_id, np.int64),
                 surface=np.full(m, si, np.int64),
-                node=np.stack([ii[sel], jj[sel]], axis=1),
+                node=np.stack([ii[unit_node], jj[unit_node]], axis=1),
                 cell_polygons=polys3,
                 piece_polygons=piece3,
                 piece_counts=pieces.count,
                 piece_owner=piece_owner,
-                cell_counts=cells.count[cell_of[sel]],
+                cell_counts=cells.count[cell_of[unit_node]],
                 cell_size=np.full(m, max(wu, wv)),
             )
         )

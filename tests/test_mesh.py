@@ -233,20 +233,31 @@ def test_slivers_keep_their_area():
 # --------------------------------------------------------------------------
 
 
-def test_window_points_take_the_patch_material_closed():
+def test_window_gives_each_material_exactly_its_own_area():
+    """A node on the window's edge has a glass point and a wall point, each standing for its
+    own half of the cell.  Regression: one material per node (glass on the closed edge) made the
+    window of the computer room 12 % too large at a 0.1 m mesh, whose nodes fall on its edges."""
     room = box_room([0, 0, 0], [8, 6, 3])
     window = Patch(np.array([[8, 2, 1], [8, 4, 1], [8, 4, 2.25], [8, 2, 2.25]], float), "glass")
     mesh = build_mesh(Scene(materials=MATERIALS, room=room, patches=(window,)), width=0.25)
     rows = face_points(mesh, 0, 1)
     p = mesh.points[rows]
-    inside = (p[:, 1] >= 2 - 1e-9) & (p[:, 1] <= 4 + 1e-9) & (p[:, 2] >= 1 - 1e-9) & (p[:, 2] <= 2.25 + 1e-9)
+    closed = (p[:, 1] >= 2 - 1e-9) & (p[:, 1] <= 4 + 1e-9) & (p[:, 2] >= 1 - 1e-9) & (p[:, 2] <= 2.25 + 1e-9)
+    open_ = (p[:, 1] > 2 + 1e-9) & (p[:, 1] < 4 - 1e-9) & (p[:, 2] > 1 + 1e-9) & (p[:, 2] < 2.25 - 1e-9)
     names = np.array(mesh.material_names)[mesh.material[rows]]
-    assert np.all(names[inside] == "glass") and np.all(names[~inside] == "wall")
-    # 9 x 6 nodes of the window, its edges included
-    assert inside.sum() == 9 * 6
+    assert np.all(names[open_] == "glass") and np.all(names[~closed] == "wall")
+    edge = closed & ~open_
+    # the window's 9 x 6 nodes: 7 x 4 inside, 26 on its edge, each of those with two points
+    assert open_.sum() == 7 * 4 and edge.sum() == 2 * 26
+    assert (names[edge] == "glass").sum() == 26 and (names[edge] == "wall").sum() == 26
+    assert mesh.stats["points_split"] == 26
+    assert mesh.area[rows][names == "glass"].sum() == pytest.approx(2.0 * 1.25, rel=1e-12)
     assert mesh.area[rows].sum() == pytest.approx(18.0, rel=1e-13)
+    # a node's lookup reads one of its points, the larger
+    g = mesh.faces[mesh.face[rows[0]]]
+    assert len(np.unique(g.node_index[g.node_index >= 0])) == len(rows) - 26
     rho = mesh.reflectance(MATERIALS)
-    np.testing.assert_array_equal(rho[rows], np.where(inside, 0.1, 0.6))
+    np.testing.assert_array_equal(rho[rows], np.where(names == "glass", 0.1, 0.6))
     # other walls know nothing of the window
     assert np.all(np.array(mesh.material_names)[mesh.material[face_points(mesh, 0, 0)]] == "wall")
 
@@ -259,11 +270,20 @@ def test_later_patch_wins_where_patches_overlap():
     rows = face_points(mesh, 0, 1)
     p = mesh.points[rows]
     names = np.array(mesh.material_names)[mesh.material[rows]]
-    in_b = (p[:, 1] >= 3 - 1e-9) & (p[:, 1] <= 5 + 1e-9) & (p[:, 2] >= 1 - 1e-9) & (p[:, 2] <= 2.5 + 1e-9)
-    in_a = (p[:, 1] >= 1 - 1e-9) & (p[:, 1] <= 4 + 1e-9) & (p[:, 2] >= 0.5 - 1e-9) & (p[:, 2] <= 2 + 1e-9)
+    def inside(y0, y1, z0, z1, pad):
+        return (p[:, 1] > y0 - pad) & (p[:, 1] < y1 + pad) & (p[:, 2] > z0 - pad) & (p[:, 2] < z1 + pad)
+
+    # strictly inside (edges carry a point per material, see the window test)
+    in_b, in_a = inside(3, 5, 1, 2.5, -1e-9), inside(1, 4, 0.5, 2, -1e-9)
+    near_b, near_a = inside(3, 5, 1, 2.5, 1e-9), inside(1, 4, 0.5, 2, 1e-9)
     assert np.all(names[in_b] == "rug")
-    assert np.all(names[in_a & ~in_b] == "glass")
-    assert np.all(names[~in_a & ~in_b] == "wall")
+    assert np.all(names[in_a & ~near_b] == "glass")
+    assert np.all(names[~near_a & ~near_b] == "wall")
+    # b whole, a less its overlap with b (Fig. 3b), the wall the rest
+    area = {m: mesh.area[rows][names == m].sum() for m in ("rug", "glass", "wall")}
+    assert area["rug"] == pytest.approx(2.0 * 1.5, rel=1e-12)
+    assert area["glass"] == pytest.approx(3.0 * 1.5 - 1.0 * 1.0, rel=1e-12)
+    assert area["wall"] == pytest.approx(6.0 * 3.0 - 3.0 - 3.5, rel=1e-12)
 
 
 def test_dark_face_carries_no_points():
@@ -475,9 +495,13 @@ def test_boxes_side_by_side_hide_only_where_they_touch():
     # a patch on a solid's face (seen from outside)
     top = face_points(mesh, 0, 5)
     p = mesh.points[top]
-    on_mat = (p[:, 0] >= 0.25 - 1e-9) & (p[:, 0] <= 0.75 + 1e-9) & (p[:, 1] >= 0.25 - 1e-9) & (p[:, 1] <= 0.625 + 1e-9)
+    on_mat = (p[:, 0] > 0.25 - 1e-9) & (p[:, 0] < 0.75 + 1e-9) & (p[:, 1] > 0.25 - 1e-9) & (p[:, 1] < 0.625 + 1e-9)
+    in_mat = (p[:, 0] > 0.25 + 1e-9) & (p[:, 0] < 0.75 - 1e-9) & (p[:, 1] > 0.25 + 1e-9) & (p[:, 1] < 0.625 - 1e-9)
     names = np.array(mesh.material_names)[mesh.material[top]]
-    assert on_mat.sum() == 5 * 4 and np.all(names[on_mat] == "rug") and np.all(names[~on_mat] == "desk")
+    # 3 x 2 nodes strictly inside, 14 on its edge with a point each for rug and desk
+    assert in_mat.sum() == 3 * 2 and (on_mat & ~in_mat).sum() == 2 * 14
+    assert np.all(names[in_mat] == "rug") and np.all(names[~on_mat] == "desk")
+    assert mesh.area[top][names == "rug"].sum() == pytest.approx(0.5 * 0.375, rel=1e-12)
 
 
 def test_a_gap_larger_than_the_contact_tolerance_is_not_contact():
