@@ -43,9 +43,10 @@ so that every material reflects over exactly its own area.  A point stands at
 its node when the node lies in one of its pieces (closed, with tolerance),
 else at the centroid of its largest piece.  The bilinear lookup reads the
 node's point of largest area (illuminance, unlike radiosity, is continuous
-across a patch edge).  ``cell_polygons`` holds each point's dual cell clipped to the face
-and room (convex); its area exceeds the area weight where part of it is
-covered, dark, or off a bright patch on a dark face.  ``piece_polygons``
+across a patch edge).  ``cell_polygons`` holds each point's dual cell
+clipped to the face and room (convex), shared by a node's points; its area
+exceeds the area weight where part of it is covered, dark, of another
+material, or off a bright patch on a dark face.  ``piece_polygons``
 (with ``piece_owner``) holds the exact pieces, whose areas per point are the
 weights.
 

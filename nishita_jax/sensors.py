@@ -200,7 +200,8 @@ def target_weights(mesh, positions: Float[NDArray, "n 3"], targets: Targets, tar
     illuminance of the mesh points, zero rows for gathered targets; and
     (gather_targets (Tg,), rows (Tg, n)): for the sensors (unless
     gather_sensors=False, the paper's lookup) and the grid points off the
-    meshed faces or next to another surface, indirect = rows @ (rho * E) over the mesh points they see.
+    meshed faces or next to another surface, indirect = rows @ (rho * E)
+    over the mesh points they see.
     """
     from .formfactor import gather_matrix
     from .mesh import interpolation_cells, interpolation_weights

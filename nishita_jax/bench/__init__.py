@@ -77,8 +77,9 @@ Workloads (the targets of the issue are checked on these)
   (cell centres) and a 0.25 m workplane grid at 0.8 m, tens of thousands of
   points, as grids in a scene dict.  nishita-jax solves all of them (points
   on a face by the bilinear lookup, those within 1.5 mesh widths of another
-  surface or off the faces by a final gather, `sensors`); the peers solve a random subset of the points outside solids, and their time
-  for all points is extrapolated linearly from it (their cost per point is
+  surface or off the faces by a final gather, `sensors`); the peers solve a
+  random subset of the points outside solids, and their time for all points
+  is extrapolated linearly from it (their cost per point is
   constant with ``-aa 0`` and per-point sensors; a one-point run gives the
   fixed cost).  Target: at 1 % and at 0.3 % RMS at least 30 times faster
   than the faster peer.
