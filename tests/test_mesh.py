@@ -262,6 +262,18 @@ def test_window_gives_each_material_exactly_its_own_area():
     assert np.all(np.array(mesh.material_names)[mesh.material[face_points(mesh, 0, 0)]] == "wall")
 
 
+@pytest.mark.parametrize("width", [0.1, 0.12, 0.25])
+def test_the_shipped_window_has_its_own_area_at_every_width(width):
+    """Regression (bench W2): at 0.1 m the grid's node lines fall on the computer room's window
+    edges, and the 3 x 1.2 m glass counted as 4.03 m^2 (a floor point 1 m away read 3 % low)."""
+    from nishita_jax.cli import example_path
+    from nishita_jax.scenefile import load_scene
+
+    mesh = build_mesh(load_scene(example_path("computer-room")), width=width)
+    glass = np.array(mesh.material_names)[mesh.material] == "glass"
+    assert mesh.area[glass].sum() == pytest.approx(3.0 * 1.2, rel=1e-12)
+
+
 def test_later_patch_wins_where_patches_overlap():
     room = box_room([0, 0, 0], [8, 6, 3])
     a = Patch(np.array([[8, 1, 0.5], [8, 4, 0.5], [8, 4, 2], [8, 1, 2]], float), "glass")
