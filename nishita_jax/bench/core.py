@@ -129,6 +129,18 @@ def _nishita_rows(bench: Bench, problem: str, path: str, npoints: int, widths: S
     return rows
 
 
+def _cold_then_warm(kind: str, req: dict, repeats: int, long_run: float, *, fresh_first: bool) -> tuple[dict, list[float]]:
+    """A peer's first run in a fresh process (cold), then, unless it took `long_run` seconds,
+    `repeats - 1` more in a second process (warm).  fresh_first: that process's own first
+    run warms its imports (Mitsuba) and is dropped, so it runs one more."""
+    first = _spawn(kind, {**req, "repeats": 1})
+    times = list(first["times"])
+    if repeats > 1 and times[0] < long_run:
+        more = _spawn(kind, {**req, "repeats": repeats if fresh_first else repeats - 1})["times"]
+        times += more[1:] if fresh_first else more
+    return first, times
+
+
 def _radiance_rows(bench: Bench, problem: str, scene, npoints: int, ladder: Sequence[dict], repeats: int = 2,
                    long_run: float = 60.0) -> list[Row]:
     from ..export import export_radiance
@@ -140,10 +152,7 @@ def _radiance_rows(bench: Bench, problem: str, scene, npoints: int, ladder: Sequ
     export_radiance(scene, folder)
     rows = []
     for settings in ladder:
-        first = _spawn("radiance", {"folder": folder, "settings": settings, "repeats": 1})
-        times = list(first["times"])
-        if repeats > 1 and times[0] < long_run:
-            times += _spawn("radiance", {"folder": folder, "settings": settings, "repeats": repeats - 1})["times"]
+        first, times = _cold_then_warm("radiance", {"folder": folder, "settings": settings}, repeats, long_run, fresh_first=False)
         label = " ".join(f"-{k} {v:g}" for k, v in settings.items())
         rows.append(Row(problem, "Radiance", label, npoints, times[0], min(times[1:]) if len(times) > 1 else None, first["peak_mib"],
                         first["lux"], extra={"settings": settings, "times": times}))
@@ -163,10 +172,7 @@ def _mitsuba_rows(bench: Bench, problem: str, scene, npoints: int, ladder: Seque
     export_mitsuba(scene, xml)
     rows = []
     for spp in ladder:
-        res = _spawn("mitsuba", {"xml": xml, "spp": spp, "repeats": 1})
-        times = list(res["times"])
-        if repeats > 1 and times[0] < long_run:
-            times += _spawn("mitsuba", {"xml": xml, "spp": spp, "repeats": repeats})["times"][1:]
+        res, times = _cold_then_warm("mitsuba", {"xml": xml, "spp": spp}, repeats, long_run, fresh_first=True)
         rows.append(Row(problem, "Mitsuba", f"spp {spp}", npoints, times[0], min(times[1:]) if len(times) > 1 else None,
                         res["peak_mib"], res["lux"], extra={"spp": spp, "times": times, "variant": "scalar_rgb"}))
         print(f"  {problem}: Mitsuba spp {spp}: {times[0]:.2f} s")
