@@ -184,6 +184,7 @@ def hull_polyhedron(points: Float[NDArray, "N 3"]) -> ConvexPolyhedron:
     scale = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
     if scale == 0.0:
         raise GeometryError("all the points coincide")
+    points = _weld(points, TOL.on_surface * scale)
     centre = points.mean(axis=0)
     try:
         hull = ConvexHull((points - centre) / scale)
@@ -226,11 +227,32 @@ def hull_polyhedron(points: Float[NDArray, "N 3"]) -> ConvexPolyhedron:
             a, b, c = vertices[f[i - 1]], vertices[f[i]], vertices[f[(i + 1) % m]]
             if np.linalg.norm(np.cross(b - a, c - b)) > 1e-12 * scale**2:
                 keep.append(f[i])
-        clean.append(keep)
+        if len(keep) >= 3:
+            clean.append(keep)
     used2 = np.unique(np.concatenate([np.asarray(f) for f in clean]))
     remap2 = -np.ones(len(vertices), dtype=np.int64)
     remap2[used2] = np.arange(len(used2))
     return ConvexPolyhedron.from_faces(vertices[used2], [remap2[np.asarray(f)] for f in clean])
+
+
+def _weld(points: Float[NDArray, "N 3"], tol: float) -> Float[NDArray, "M 3"]:
+    """`points` without those closer than `tol` to an earlier one.
+
+    A corner given twice (the faces of a clipped solid share their corners,
+    and rounding can move the copies an ulp apart) makes qhull emit a
+    zero-area facet through both copies, and a face that holds both loses the
+    corner to the collinear test of `hull_polyhedron`.
+    """
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(points).query_pairs(tol, output_type="ndarray")
+    if not len(pairs):
+        return points
+    drop = np.zeros(len(points), dtype=bool)
+    for i, j in pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]:
+        if not drop[i]:
+            drop[j] = True
+    return points[~drop]
 
 
 def plane_basis(normal: Float[NDArray, " 3"]) -> tuple[Float[NDArray, " 3"], Float[NDArray, " 3"]]:

@@ -112,3 +112,43 @@ def test_clipped_polyhedron():
     assert half.volume() == pytest.approx(4.0)
     assert b.clipped(np.array([0, 0, 1.0, 5.0])) is None
     assert b.clipped(np.array([0, 0, 1.0, -5.0])) is b
+
+
+def test_hull_of_points_given_twice():
+    # regression: the faces of a small rotated box clipped by a plane, as
+    # `ConvexPolyhedron.clipped` passes them (every corner two or three
+    # times); qhull made a zero-area facet through two copies of one corner
+    # and the hull raised IndexError (found by test_shadows' rigid-motion test,
+    # seed 598, s = 0.125)
+    # the corners differ in the last digit where rounding made them so: two
+    # copies of one corner are an ulp apart
+    corners = np.array([
+        [4.706830572853612, 5.064474600217645, -2.1605155568689725],
+        [4.722944692270637, 5.030615059587521, -2.1608571175969655],
+        [4.725279009214784, 5.072266086915604, -2.0625413361225773],
+        [4.74139312863181, 5.038406546285479, -2.0628828968505704],
+        [4.7413931286318105, 5.038406546285479, -2.0628828968505704],
+        [4.786383393066376, 5.102516269519675, -2.1785205615318626],
+        [4.802497512483401, 5.06865672888955, -2.1788621222598556],
+        [4.804831829427548, 5.110307756217633, -2.0805463407854674],
+        [4.820945948844574, 5.076448215587509, -2.0808879015134605],
+    ])
+    pts = corners[[0, 5, 6, 1, 5, 7, 8, 6, 0, 2, 7, 5, 7, 2, 4, 8, 2, 0, 1, 3]]
+    p = hull_polyhedron(pts)
+    check_polyhedron(p)
+    assert len(p.vertices) == 8 and len(p.faces) == 6
+    assert all(len(f) == 4 for f in p.faces)
+    from scipy.spatial import ConvexHull
+
+    assert p.volume() == pytest.approx(ConvexHull(pts).volume, rel=1e-9)
+
+
+@given(st.integers(0, 2**31))
+def test_hull_ignores_repeated_points(seed):
+    rng = np.random.default_rng(seed)
+    box = box_polyhedron([0, 0, 0], rng.uniform(0.01, 10, 3)).transformed(random_rotation(rng), rng.uniform(-5, 5, 3))
+    once = hull_polyhedron(box.vertices)
+    twice = hull_polyhedron(np.concatenate([box.vertices, box.vertices[::-1], box.vertices[:3]]))
+    check_polyhedron(twice)
+    assert len(twice.vertices) == 8 and len(twice.faces) == 6
+    assert twice.volume() == pytest.approx(once.volume(), rel=1e-12)
