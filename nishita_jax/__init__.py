@@ -13,9 +13,10 @@ import jax as _jax
 if _os.environ.get("NISHITA_JAX_X64", "1") != "0":
     _jax.config.update("jax_enable_x64", True)
 
+from .errors import ArgumentError, GeometryError, IESError, InputError, InternalError, NishitaError, SceneError, UsageError
 from .formfactor import DenseFormFactors, TiledFormFactors, gather_matrix, make_operator, mesh_positions
-from .geometry import ConvexPolyhedron, GeometryError, box_polyhedron, hull_polyhedron
-from .ies import IESError, Photometry, load_ies, parse_ies
+from .geometry import ConvexPolyhedron, box_polyhedron, hull_polyhedron
+from .ies import Photometry, load_ies, parse_ies
 from .mesh import FaceGrid, Mesh, build_mesh, default_width, interpolation_weights
 from .pipeline import Prepared, Result, evaluate, illuminance_model, prepare, render_scene, solve_scene
 from .warmstart import ReflectanceBasis, reflectance_basis
@@ -31,7 +32,6 @@ from .scene import (
     PointLight,
     PolyhedronLight,
     Scene,
-    SceneError,
     Sensor,
     SolveSettings,
     Surface,
@@ -59,6 +59,11 @@ def __getattr__(name: str):
     raise AttributeError(f"module 'nishita_jax' has no attribute '{name}'")
 
 __all__ = [
+    "ArgumentError",
+    "InputError",
+    "InternalError",
+    "NishitaError",
+    "UsageError",
     "RESULTS",
     "AreaLight",
     "ReflectanceBasis",

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._types import Bool, Float, Int, NDArray
-from .geometry import GeometryError
+from .errors import ArgumentError
 
 __all__ = [
     "pad_polygons",
@@ -37,13 +37,13 @@ def _check(poly: NDArray, count: NDArray) -> tuple[NDArray, NDArray]:
     poly = np.asarray(poly, dtype=np.float64)
     count = np.asarray(count)
     if poly.ndim != 3 or poly.shape[2] != 3:
-        raise GeometryError(f"padded polygons must have shape (N, m, 3), got {poly.shape}")
+        raise ArgumentError(f"padded polygons must have shape (N, m, 3), got {poly.shape}")
     if count.shape != poly.shape[:1]:
-        raise GeometryError(f"count must have shape ({poly.shape[0]},), got {count.shape}")
+        raise ArgumentError(f"count must have shape ({poly.shape[0]},), got {count.shape}")
     if not np.issubdtype(count.dtype, np.integer):
-        raise GeometryError("count must be an integer array")
+        raise ArgumentError("count must be an integer array")
     if np.any(count < 0) or np.any(count > poly.shape[1]):
-        raise GeometryError(f"every count must lie in [0, {poly.shape[1]}]")
+        raise ArgumentError(f"every count must lie in [0, {poly.shape[1]}]")
     return poly, count.astype(np.int64)
 
 
@@ -57,7 +57,7 @@ def pad_polygons(
     for k, p in enumerate(polygons):
         p = np.asarray(p, dtype=np.float64).reshape(-1, 3)
         if len(p) > m:
-            raise GeometryError(f"polygon {k} has {len(p)} vertices, more than the {m} slots")
+            raise ArgumentError(f"polygon {k} has {len(p)} vertices, more than the {m} slots")
         if len(p):
             out[k, : len(p)] = p
             out[k, len(p):] = p[0]

@@ -26,16 +26,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._types import Float, Int, NDArray
+from .errors import ArgumentError, InternalError
 from .pipeline import Prepared, illuminance_model, method_for
 
-__all__ = ["BatchError", "BatchResult", "solve_batch", "reflectance_matrix", "default_chunk", "CHUNK_BYTES"]
+__all__ = [ "BatchResult", "solve_batch", "reflectance_matrix", "default_chunk", "CHUNK_BYTES"]
 
 # Python-side trace counter: the tests check one compilation per batch shape.
 _TRACES: collections.Counter = collections.Counter()
-
-
-class BatchError(ValueError):
-    """Reflectances or light scales that do not fit the prepared scene."""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -91,7 +88,7 @@ class BatchResult:
         for grid, sl in targets.grid_slices:
             if grid == name:
                 return self.target_total[:, sl]
-        raise BatchError(f"no grid named {name!r} (grids: {', '.join(g for g, _ in targets.grid_slices) or 'none'})")
+        raise ArgumentError(f"no grid named {name!r} (grids: {', '.join(g for g, _ in targets.grid_slices) or 'none'})")
 
 
 def reflectance_matrix(prepared: Prepared, reflectances) -> Float[NDArray, "B M"]:
@@ -99,23 +96,23 @@ def reflectance_matrix(prepared: Prepared, reflectances) -> Float[NDArray, "B M"
     (materials a dict leaves out keep the scene's value)."""
     names = prepared.material_names
     if isinstance(reflectances, Mapping):
-        raise BatchError("reflectances: give a list of dicts (one per solve) or a (B, M) array, not one dict")
+        raise ArgumentError("reflectances: give a list of dicts (one per solve) or a (B, M) array, not one dict")
     if isinstance(reflectances, Sequence) and len(reflectances) and all(isinstance(r, Mapping) for r in reflectances):
         for b, r in enumerate(reflectances):
             unknown = sorted(set(r) - set(names))
             if unknown:
-                raise BatchError(f"reflectances[{b}]: unknown material {', '.join(map(repr, unknown))} (known: {', '.join(names)})")
+                raise ArgumentError(f"reflectances[{b}]: unknown material {', '.join(map(repr, unknown))} (known: {', '.join(names)})")
         rho = np.stack([prepared.reflectance_vector(dict(r)) for r in reflectances])
     else:
         rho = np.asarray(reflectances, dtype=np.float64)
         if rho.ndim != 2 or rho.shape[1] != len(names):
-            raise BatchError(f"reflectances must be (B, {len(names)}) for materials {', '.join(names)}; got shape {rho.shape}")
+            raise ArgumentError(f"reflectances must be (B, {len(names)}) for materials {', '.join(names)}; got shape {rho.shape}")
     if rho.shape[0] == 0:
-        raise BatchError("reflectances: the batch is empty")
+        raise ArgumentError("reflectances: the batch is empty")
     bad = ~(np.isfinite(rho) & (rho >= 0.0) & (rho < 1.0))
     if bad.any():
         b, m = np.argwhere(bad)[0]
-        raise BatchError(f"reflectances[{b}][{names[m]!r}] = {rho[b, m]!r}: a reflectance must lie in [0, 1)")
+        raise ArgumentError(f"reflectances[{b}][{names[m]!r}] = {rho[b, m]!r}: a reflectance must lie in [0, 1)")
     return rho
 
 
@@ -126,9 +123,9 @@ def _light_matrix(light_scales, batch: int, n_lights: int) -> Float[NDArray, "B 
     if s.ndim == 1 and s.shape == (n_lights,):
         s = np.broadcast_to(s, (batch, n_lights)).copy()
     if s.shape != (batch, n_lights):
-        raise BatchError(f"light_scales must be ({batch}, {n_lights}) (or ({n_lights},) for all); got shape {s.shape}")
+        raise ArgumentError(f"light_scales must be ({batch}, {n_lights}) (or ({n_lights},) for all); got shape {s.shape}")
     if not np.all(np.isfinite(s)) or np.any(s < 0):
-        raise BatchError("light_scales: every factor must be finite and >= 0")
+        raise ArgumentError("light_scales: every factor must be finite and >= 0")
     return s
 
 
@@ -189,7 +186,7 @@ def solve_batch(
     if chunk is None:
         chunk = default_chunk(prepared.mesh.n, jnp.dtype(dtype).itemsize)
     if not isinstance(chunk, int) or isinstance(chunk, bool) or chunk < 1:
-        raise BatchError(f"chunk must be a positive integer, got {chunk!r}")
+        raise ArgumentError(f"chunk must be a positive integer, got {chunk!r}")
     chunk = min(chunk, batch)
     t0 = time.perf_counter()
     total, e0, d_t, i_t, used, result = _batched(
@@ -199,7 +196,7 @@ def solve_batch(
     seconds = {"solve": time.perf_counter() - t0}
     for a in (total, d_t, i_t):
         if not np.all(np.isfinite(a)):
-            raise FloatingPointError("the batched interreflection did not give finite values; check the result codes")
+            raise InternalError("the batched interreflection did not give finite values; check the result codes")
     return BatchResult(
         material_names=prepared.material_names,
         light_names=prepared.light_names,

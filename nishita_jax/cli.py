@@ -15,16 +15,14 @@ import os
 import sys
 import tempfile
 import time
+import traceback
 from importlib import resources
 from typing import Iterator, Sequence
 
-from .scene import SceneError
+from . import __version__
+from .errors import InputError, UsageError
 
 __all__ = ["main", "example_path", "example_names"]
-
-
-class UsageError(SceneError):
-    """Bad command-line input that is not a scene error (an unknown example, a bad extension)."""
 
 
 def example_names() -> list[str]:
@@ -245,18 +243,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         _enable_compilation_cache()
     try:
         return int(args.func(args) or 0)
-    except ValueError as exc:
-        # every input error of the package (SceneError, IESError, PictureError, ...) is a
-        # ValueError defined here; anything else is a bug and keeps its traceback
-        if not type(exc).__module__.startswith("nishita_jax"):
-            raise
+    except InputError as exc:
         print(f"nishita-jax: error: {exc}", file=sys.stderr)
         return 2
-    except OSError as exc:  # the input was fine; writing failed (disk full, permissions)
-        print(f"nishita-jax: error: {exc}", file=sys.stderr)
-        return 1
     except KeyboardInterrupt:
         return 130
+    except OSError as exc:  # the input was fine; reading or writing failed (disk full, permissions)
+        print(f"nishita-jax: error: {exc}", file=sys.stderr)
+        return 1
+    except Exception:  # an InternalError, or anything else: a bug
+        traceback.print_exc()
+        print(f"nishita-jax: internal error: this is a bug in nishita-jax {__version__}; please report it with the traceback above",
+              file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -54,10 +54,10 @@ import numpy as np
 
 from ._polyclip import clip_halfspace, padded_edges, polygon_normal_batch
 from ._types import Float, Int, NDArray
-from .geometry import ConvexPolyhedron, GeometryError, polygon_normal
+from .errors import ArgumentError, GeometryError
+from .geometry import ConvexPolyhedron, polygon_normal
 
 __all__ = [
-    "DirectError",
     "lambert_edge_terms",
     "polygon_illuminance",
     "polygon_illuminance_padded",
@@ -69,32 +69,28 @@ __all__ = [
 ]
 
 
-class DirectError(ValueError):
-    """Arguments that cannot give an illuminance (bad shapes, zero normals, NaN)."""
-
-
 def _points_normals(points: NDArray, normals: NDArray) -> tuple[NDArray, NDArray]:
     points = np.asarray(points, dtype=np.float64)
     normals = np.asarray(normals, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3:
-        raise DirectError(f"points must have shape (N, 3), got {points.shape}")
+        raise ArgumentError(f"points must have shape (N, 3), got {points.shape}")
     normals = np.broadcast_to(normals, points.shape) if normals.shape == (3,) else normals
     if normals.shape != points.shape:
-        raise DirectError(f"normals must have shape {points.shape}, got {normals.shape}")
+        raise ArgumentError(f"normals must have shape {points.shape}, got {normals.shape}")
     if not (np.all(np.isfinite(points)) and np.all(np.isfinite(normals))):
-        raise DirectError("points and normals must be finite")
+        raise ArgumentError("points and normals must be finite")
     length = np.linalg.norm(normals, axis=1)
     if np.any(length == 0.0):
-        raise DirectError("a normal has zero length")
+        raise ArgumentError("a normal has zero length")
     return points, normals / length[:, None]
 
 
 def _per_point(value: NDArray | float, n: int, name: str) -> NDArray:
     value = np.asarray(value, dtype=np.float64)
     if value.ndim > 1 or (value.ndim == 1 and value.shape[0] != n):
-        raise DirectError(f"{name} must be a number or have shape ({n},), got {value.shape}")
+        raise ArgumentError(f"{name} must be a number or have shape ({n},), got {value.shape}")
     if not np.all(np.isfinite(value)):
-        raise DirectError(f"{name} must be finite")
+        raise ArgumentError(f"{name} must be finite")
     return np.broadcast_to(value, (n,))
 
 
@@ -176,13 +172,13 @@ def polygon_illuminance(
     points, normals = _points_normals(points, normals)
     vertices = np.asarray(vertices, dtype=np.float64)
     if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) < 3:
-        raise DirectError(f"a polygon source needs (m >= 3, 3) vertices, got {vertices.shape}")
+        raise ArgumentError(f"a polygon source needs (m >= 3, 3) vertices, got {vertices.shape}")
     if not np.all(np.isfinite(vertices)):
-        raise DirectError("a polygon vertex is not finite")
+        raise ArgumentError("a polygon vertex is not finite")
     try:
         ns = polygon_normal(vertices)
     except GeometryError:
-        raise DirectError("the polygon source has no area") from None
+        raise ArgumentError("the polygon source has no area") from None
     lum = _per_point(luminance, len(points), "luminance")
     n = len(points)
     front = (points - vertices.mean(axis=0)) @ ns > 0.0
@@ -208,9 +204,9 @@ def polygon_illuminance_padded(
     poly = np.asarray(poly, dtype=np.float64)
     count = np.asarray(count)
     if poly.ndim != 3 or poly.shape[0] != len(points) or poly.shape[2] != 3:
-        raise DirectError(f"poly must have shape ({len(points)}, m, 3), got {poly.shape}")
+        raise ArgumentError(f"poly must have shape ({len(points)}, m, 3), got {poly.shape}")
     if not np.all(np.isfinite(poly)):
-        raise DirectError("a polygon vertex is not finite")
+        raise ArgumentError("a polygon vertex is not finite")
     lum = _per_point(luminance, len(points), "luminance")
     ns, area = polygon_normal_batch(poly, count)
     used = np.arange(poly.shape[1])[None, :] < count[:, None]
@@ -304,24 +300,24 @@ def segment_illuminance(
     start = np.asarray(start, dtype=np.float64)
     end = np.asarray(end, dtype=np.float64)
     if start.shape != (3,) or end.shape != (3,) or not (np.all(np.isfinite(start)) and np.all(np.isfinite(end))):
-        raise DirectError("start and end must be finite 3-vectors")
+        raise ArgumentError("start and end must be finite 3-vectors")
     length = float(np.linalg.norm(end - start))
     if not length > 0.0:
-        raise DirectError("the linear source has zero length")
+        raise ArgumentError("the linear source has zero length")
     if not np.isfinite(intensity):
-        raise DirectError("intensity must be finite")
+        raise ArgumentError("intensity must be finite")
     n = len(points)
     if (t0 is None) != (t1 is None):
-        raise DirectError("give both t0 and t1, or neither")
+        raise ArgumentError("give both t0 and t1, or neither")
     if t0 is None:
         u0, u1 = np.zeros((n, 1)), np.ones((n, 1))
     else:
         u0 = np.asarray(t0, dtype=np.float64)
         u1 = np.asarray(t1, dtype=np.float64)
         if u0.ndim != 2 or u0.shape[0] != n or u1.shape != u0.shape:
-            raise DirectError(f"t0 and t1 must have the same shape ({n}, K), got {u0.shape}, {u1.shape}")
+            raise ArgumentError(f"t0 and t1 must have the same shape ({n}, K), got {u0.shape}, {u1.shape}")
         if not (np.all(np.isfinite(u0)) and np.all(np.isfinite(u1))):
-            raise DirectError("t0 and t1 must be finite")
+            raise ArgumentError("t0 and t1 must be finite")
     d = (end - start) / length
     w = points - start
     lp = w @ d  # abscissa of the foot F
@@ -376,4 +372,4 @@ def illuminance(light, points: Float[NDArray, "N 3"], normals: Float[NDArray, "N
         return polygon_illuminance(points, normals, light.vertices, light.luminance)
     if isinstance(light, PolyhedronLight):
         return polyhedron_illuminance(points, normals, light.polyhedron, light.luminance)
-    raise DirectError(f"unknown light type {type(light).__name__}")
+    raise ArgumentError(f"unknown light type {type(light).__name__}")

@@ -118,6 +118,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ._types import Float, NDArray
+from .errors import ArgumentError, ExportError, InternalError, PeerMissingError, UsageError
 from .geometry import plane_basis, polygon_normal
 from .scene import (
     AreaLight,
@@ -126,12 +127,9 @@ from .scene import (
     PointLight,
     PolyhedronLight,
     Scene,
-    SceneError,
 )
 
 __all__ = [
-    "ExportError",
-    "PeerMissingError",
     "RADIANCE_EFFICACY",
     "RADIANCE_DEFAULTS",
     "sensor_targets",
@@ -176,14 +174,6 @@ _SOURCE_RADIUS = 1e-4
 _MITSUBA_TUBE_RADIUS = 1e-3
 #: ies2rad refuses an illum sphere under half a millimetre
 _IES2RAD_MIN_RADIUS = 1e-3
-
-
-class ExportError(SceneError):
-    """A scene (or a part of it) that cannot be written for a peer tool."""
-
-
-class PeerMissingError(ExportError, ImportError):
-    """The peer tool (pyradiance's binaries or the mitsuba package) is not installed."""
 
 
 # ----------------------------------------------------------------------------- shared pieces
@@ -290,7 +280,7 @@ def _name(text: str) -> str:
 def _num(x: float) -> str:
     x = float(x)
     if not math.isfinite(x):
-        raise ExportError("a non-finite number was about to be written")
+        raise InternalError("a non-finite number was about to be written")
     return repr(x)
 
 
@@ -371,7 +361,7 @@ def _radiance_options(settings: Mapping[str, Any] | None) -> str:
     opts = dict(RADIANCE_DEFAULTS)
     for key, value in (settings or {}).items():
         if not re.fullmatch(r"[a-z]{1,3}", key):
-            raise ExportError(f"rtrace setting '{key}': expected an option name such as 'ab' or 'ad'")
+            raise ArgumentError(f"rtrace setting '{key}': expected an option name such as 'ab' or 'ad'")
         opts[key] = value
     return " ".join(f"-{k} {v:g}" if isinstance(v, (int, float)) else f"-{k} {v}" for k, v in opts.items())
 
@@ -421,18 +411,18 @@ def export_radiance(
     of light k's IES file).
     """
     if sources not in ("illum", "light"):
-        raise ExportError(f"sources must be 'illum' or 'light' (got '{sources}')")
+        raise ArgumentError(f"sources must be 'illum' or 'light' (got '{sources}')")
     if source_split < 1:
-        raise ExportError(f"source_split must be at least 1 (got {source_split})")
+        raise ArgumentError(f"source_split must be at least 1 (got {source_split})")
     if tube_sides != 0 and tube_sides < 3:
-        raise ExportError(f"tube_sides must be 0 (a cylinder) or at least 3 (got {tube_sides})")
+        raise ArgumentError(f"tube_sides must be 0 (a cylinder) or at least 3 (got {tube_sides})")
     folder = os.fspath(folder)
     if not os.path.isdir(folder):
-        raise ExportError(f"{folder}: no such folder")
+        raise UsageError(f"{folder}: no such folder")
     scale = scene.length_scale
     radius = _SOURCE_RADIUS * scale if source_radius is None else float(source_radius)
     if not radius > 0.0:
-        raise ExportError(f"source_radius must be positive (got {radius})")
+        raise ArgumentError(f"source_radius must be positive (got {radius})")
     options = _radiance_options(settings)
     names, points, normals = sensor_targets(scene)
     mats = _material_ids(scene)
@@ -497,7 +487,7 @@ def export_radiance(
             ]
             note = f"polyhedron source of {_num(light.luminance)} cd/m2"
         else:  # pragma: no cover - the scene types are closed
-            raise ExportError(f"light[{k}]: unknown source type {type(light).__name__}")
+            raise ArgumentError(f"light[{k}]: unknown source type {type(light).__name__}")
         out.append(f"# light[{k}]: {note}\n" + _rad_primitive("void", sources, mod, [value] * 3))
         out.extend(shapes)
         out.append("\n")
@@ -546,7 +536,7 @@ def run_radiance(folder: str | os.PathLike, **settings: Any) -> tuple[Float[NDAr
     folder = os.fspath(folder)
     run = os.path.join(folder, "run.sh")
     if not os.path.isfile(run):
-        raise ExportError(f"{folder}: no run.sh (write it with export_radiance)")
+        raise UsageError(f"{folder}: no run.sh (write it with export_radiance)")
     env = _radiance_env()
     env["RTRACE_OPTS"] = _radiance_options(settings)
     with open(os.path.join(folder, "points.txt")) as fh:
@@ -555,10 +545,10 @@ def run_radiance(folder: str | os.PathLike, **settings: Any) -> tuple[Float[NDAr
     proc = subprocess.run(["sh", run], env=env, capture_output=True, text=True)
     seconds = time.perf_counter() - t0
     if proc.returncode != 0:
-        raise ExportError(f"Radiance failed (exit {proc.returncode}): {proc.stderr.strip()[-2000:]}")
+        raise InternalError(f"Radiance failed (exit {proc.returncode}): {proc.stderr.strip()[-2000:]}")
     lux = np.loadtxt(os.path.join(folder, "lux.txt"), ndmin=1) if count else np.zeros(0)
     if lux.shape != (count,) or not np.all(np.isfinite(lux)):
-        raise ExportError(f"Radiance returned {lux.size} finite values for {count} points: {proc.stderr.strip()[-2000:]}")
+        raise InternalError(f"Radiance returned {lux.size} finite values for {count} points: {proc.stderr.strip()[-2000:]}")
     return lux, seconds
 
 
@@ -602,7 +592,7 @@ def export_mitsuba(
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
-        raise ExportError(f"{path}: the folder {folder} does not exist")
+        raise UsageError(f"{path}: the folder {folder} does not exist")
     for k, light in enumerate(scene.lights):
         if isinstance(light, IESPointLight):
             raise ExportError(f"light[{k}]: Mitsuba 3 has no goniometric (IES) point emitter; export the scene to Radiance instead")
@@ -656,7 +646,7 @@ def export_mitsuba(
             polys = [light.polyhedron.face_polygon(i) for i in range(len(light.polyhedron.faces))]
             lum = light.luminance
         else:  # pragma: no cover - the scene types are closed
-            raise ExportError(f"light[{k}]: unknown source type {type(light).__name__}")
+            raise ArgumentError(f"light[{k}]: unknown source type {type(light).__name__}")
         rel = write_obj(f"light{k}", polys)
         x.append(
             f'  <shape type="obj"><string name="filename" value={esc(rel)}/><boolean name="face_normals" value="true"/><bsdf type="null"/>'
@@ -699,7 +689,7 @@ def run_mitsuba(path: str | os.PathLike, spp: int = 1024, *, variant: str = "sca
     except ImportError:
         raise PeerMissingError("Mitsuba 3 is not installed (pip install mitsuba)") from None
     if spp < 1:
-        raise ExportError(f"spp must be at least 1 (got {spp})")
+        raise ArgumentError(f"spp must be at least 1 (got {spp})")
     mi.set_variant(variant)
     t0 = time.perf_counter()
     scene = mi.load_file(os.fspath(path))
@@ -711,7 +701,7 @@ def run_mitsuba(path: str | os.PathLike, spp: int = 1024, *, variant: str = "sca
         lux[k] = np.pi * float(img @ weights)
     seconds = time.perf_counter() - t0
     if not np.all(np.isfinite(lux)):
-        raise ExportError("Mitsuba returned a non-finite value")
+        raise InternalError("Mitsuba returned a non-finite value")
     return lux, seconds
 
 
@@ -724,7 +714,7 @@ def cmd_export(args) -> int:
     `args` carries ``radiance`` (a folder, created if missing) and ``mitsuba``
     (an XML path), besides the scene arguments the other commands take.
     """
-    from .cli import UsageError, _load
+    from .cli import _load
 
     radiance = getattr(args, "radiance", None)
     mitsuba = getattr(args, "mitsuba", None)

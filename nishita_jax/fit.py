@@ -61,10 +61,11 @@ import numpy as np
 import optimistix as optx
 
 from ._types import Array, Float, Int, NDArray
+from .errors import ArgumentError, InternalError, SceneError
 from .pipeline import Prepared, illuminance_model, method_for, prepare
-from .scene import Scene, SceneError
+from .scene import Scene
 
-__all__ = ["FitError", "FitResult", "SensorJacobian", "fit", "fit_scene", "sensor_jacobian", "SOLVERS", "PRIOR_STD"]
+__all__ = [ "FitResult", "SensorJacobian", "fit", "fit_scene", "sensor_jacobian", "SOLVERS", "PRIOR_STD"]
 
 #: the least-squares solvers `fit` accepts.
 SOLVERS = ("levenberg-marquardt", "gauss-newton")
@@ -88,10 +89,6 @@ _EDGE = 1e-6
 
 # Python-side trace counters: the tests check that a fit compiles once.
 _TRACES: collections.Counter = collections.Counter()
-
-
-class FitError(ValueError):
-    """A bad argument to `fit` that is not a fault of the scene (an unknown solver, a bad start)."""
 
 
 # ----------------------------------------------------------------------------- the model
@@ -352,7 +349,7 @@ def _scale_map(n_lights: int, light_scale) -> tuple[NDArray, tuple[str, ...]]:
         return np.eye(n_lights), tuple(f"light[{k}]" for k in range(n_lights))
     if light_scale == "common":
         return np.ones((n_lights, 1 if n_lights else 0)), ("all lights",) if n_lights else ()
-    raise FitError(f"light_scale must be True, False, 'per-light' or 'common', got {light_scale!r}")
+    raise ArgumentError(f"light_scale must be True, False, 'per-light' or 'common', got {light_scale!r}")
 
 
 def _solver(name: str, rtol: float, atol: float):
@@ -360,7 +357,7 @@ def _solver(name: str, rtol: float, atol: float):
         return optx.LevenbergMarquardt(rtol=rtol, atol=atol)
     if name == "gauss-newton":
         return optx.GaussNewton(rtol=rtol, atol=atol)
-    raise FitError(f"solver must be one of {', '.join(SOLVERS)}, got {name!r}")
+    raise ArgumentError(f"solver must be one of {', '.join(SOLVERS)}, got {name!r}")
 
 
 # ----------------------------------------------------------------------------- fit
@@ -418,13 +415,13 @@ def fit(
         zero = {}
         prep_seconds = 0.0
     else:
-        raise FitError(f"fit needs a Scene or a pipeline.Prepared, got {type(prepared_or_scene).__name__}")
+        raise ArgumentError(f"fit needs a Scene or a pipeline.Prepared, got {type(prepared_or_scene).__name__}")
     t_fit = time.perf_counter()
     light_scale = scene.fit.light_scale if light_scale is None else light_scale
     if weights not in ("absolute", "relative"):
-        raise FitError(f"weights must be 'absolute' or 'relative', got {weights!r}")
+        raise ArgumentError(f"weights must be 'absolute' or 'relative', got {weights!r}")
     if not isinstance(max_steps, int) or max_steps < 1:
-        raise FitError(f"max_steps must be a positive integer, got {max_steps!r}")
+        raise ArgumentError(f"max_steps must be a positive integer, got {max_steps!r}")
     solver_obj = _solver(solver, float(rtol), float(atol))
     method = method_for(scene) if method is None else method
 
@@ -442,7 +439,7 @@ def fit(
     starts = {m: float((start or {}).get(m, scene.materials[m])) for m in free_names}
     for m, v in starts.items():
         if not (math.isfinite(v) and 0.0 <= v < 1.0):
-            raise FitError(f"start: reflectance of {m!r} must be in [0, 1), got {v!r}")
+            raise ArgumentError(f"start: reflectance of {m!r} must be in [0, 1), got {v!r}")
     warnings: list[str] = [f"{m}: start 0 is not meshed; prepared and started at 0.5" for m in zero]
     starts.update(zero)
 
@@ -493,7 +490,7 @@ def fit(
     if inter:
         warnings.append(f"interreflection at the optimum: {inter}")
     if not (np.all(np.isfinite(values)) and np.all(np.isfinite(J)) and np.all(np.isfinite(rho_fit)) and np.all(np.isfinite(c_fit))):
-        raise FloatingPointError("the fit produced non-finite values; this is a bug, please report it")
+        raise InternalError("the fit produced non-finite values; this is a bug, please report it")
 
     resid = values - readings
     weighted = row_weight * resid
@@ -660,14 +657,14 @@ def sensor_jacobian(
     scene = prepared.scene
     method = method_for(scene) if method is None else method
     if mode not in ("fwd", "rev"):
-        raise FitError(f"mode must be 'fwd' or 'rev', got {mode!r}")
+        raise ArgumentError(f"mode must be 'fwd' or 'rev', got {mode!r}")
     operator = _forward_ready(prepared.operator) if mode == "fwd" else prepared.operator
     dtype = prepared.arrays.direct_targets.dtype
     rho = jnp.asarray(prepared.reflectance_vector(dict(reflectance or {})), dtype)
     n_lights = len(scene.lights)
     scale = jnp.ones(n_lights, dtype) if light_scale is None else jnp.asarray(light_scale, dtype)
     if scale.shape != (n_lights,):
-        raise FitError(f"light_scale must have one value per light ({n_lights}), got shape {scale.shape}")
+        raise ArgumentError(f"light_scale must have one value per light ({n_lights}), got shape {scale.shape}")
     n_s = prepared.targets.n_sensors
     v, jr, js = _jacobian_kernel(rho, scale, prepared.arrays, operator, method, n_s, mode)
     return SensorJacobian(

@@ -78,9 +78,9 @@ from scipy.spatial import cKDTree
 
 from ._tolerance import TOL
 from ._types import Array, Bool, Float, Int, NDArray
+from .errors import ArgumentError
 
 __all__ = [
-    "FormFactorError",
     "NEAR_FIELD_CELLS",
     "cell_centroids",
     "mesh_cells",
@@ -109,10 +109,6 @@ NEAR_FIELD_CELLS = 4.0
 
 #: byte size of one (tile, n) block of G in the tiled product.
 TILE_BYTES = 16 * 2**20
-
-
-class FormFactorError(ValueError):
-    """Inputs from which no form factor can be computed (shapes, non-finite values)."""
 
 
 # --------------------------------------------------------------------------
@@ -370,7 +366,7 @@ def _unpack_bits(bits: Array, bitorder: str) -> Array:
 def _vis_bitorder(visibility: Any) -> str:
     order = getattr(visibility, "bitorder", "big")
     if order not in ("big", "little"):
-        raise FormFactorError(f"visibility.bitorder must be 'big' or 'little', got {order!r}")
+        raise ArgumentError(f"visibility.bitorder must be 'big' or 'little', got {order!r}")
     return order
 
 
@@ -428,19 +424,19 @@ def _check_mesh(points, normals, area, cell_size=None):
     area = np.asarray(area, dtype=np.float64)
     n = points.shape[0] if points.ndim == 2 else -1
     if points.shape != (n, 3) or normals.shape != (n, 3) or area.shape != (n,):
-        raise FormFactorError(
+        raise ArgumentError(
             f"points {points.shape} and normals {normals.shape} must be (n, 3), area {area.shape} (n,)"
         )
     for name, a in (("points", points), ("normals", normals), ("area", area)):
         if not np.all(np.isfinite(a)):
-            raise FormFactorError(f"{name} holds a NaN or an infinity")
+            raise ArgumentError(f"{name} holds a NaN or an infinity")
     if np.any(area < 0.0):
-        raise FormFactorError("area must be >= 0")
+        raise ArgumentError("area must be >= 0")
     if cell_size is None:
         return points, normals, area
     cell_size = np.asarray(cell_size, dtype=np.float64)
     if cell_size.shape != (n,) or not np.all(np.isfinite(cell_size)) or np.any(cell_size <= 0.0):
-        raise FormFactorError("cell_size must be (n,), finite and > 0")
+        raise ArgumentError("cell_size must be (n,), finite and > 0")
     return points, normals, area, cell_size
 
 
@@ -467,19 +463,19 @@ class _Cells:
         poly = np.asarray(cell_polygons, dtype=np.float64)
         count = np.asarray(cell_counts, dtype=np.int64)
         if poly.ndim != 3 or poly.shape[2] != 3 or count.shape != (poly.shape[0],):
-            raise FormFactorError(f"cell_polygons must be (P, K, 3) with cell_counts (P,), got {poly.shape}, {count.shape}")
+            raise ArgumentError(f"cell_polygons must be (P, K, 3) with cell_counts (P,), got {poly.shape}, {count.shape}")
         if np.any(count > poly.shape[1]) or np.any(count < 0):
-            raise FormFactorError("cell_counts must lie in [0, K]")
+            raise ArgumentError("cell_counts must lie in [0, K]")
         if not np.all(np.isfinite(poly)):
-            raise FormFactorError("cell_polygons hold a NaN or an infinity")
+            raise ArgumentError("cell_polygons hold a NaN or an infinity")
         if cell_owner is None:
             if poly.shape[0] != n:
-                raise FormFactorError(f"cell_polygons must have one polygon per point ({n}), got {poly.shape[0]}; pass cell_owner for pieces")
+                raise ArgumentError(f"cell_polygons must have one polygon per point ({n}), got {poly.shape[0]}; pass cell_owner for pieces")
             owner = np.arange(n)
         else:
             owner = np.asarray(cell_owner, dtype=np.int64)
             if owner.shape != (poly.shape[0],) or np.any(owner < 0) or np.any(owner >= n):
-                raise FormFactorError(f"cell_owner must be (P,) indices into the {n} points")
+                raise ArgumentError(f"cell_owner must be (P,) indices into the {n} points")
         areas, _ = _fan_centroids(poly, count)
         per = np.bincount(owner, minlength=n)
         tot = np.bincount(owner, weights=areas, minlength=n)
@@ -543,10 +539,10 @@ def near_field(
     t0 = time.perf_counter()
     points, normals, area, cell_size = _check_mesh(points, normals, area, cell_size)
     if not np.isfinite(c) or c < 0.0:
-        raise FormFactorError(f"near-field radius c must be finite and >= 0, got {c}")
+        raise ArgumentError(f"near-field radius c must be finite and >= 0, got {c}")
     n = len(points)
     if getattr(visibility, "n", n) != n:
-        raise FormFactorError(f"visibility is for {visibility.n} points, the mesh has {n}")
+        raise ArgumentError(f"visibility is for {visibility.n} points, the mesh has {n}")
     cells = _Cells.build(cell_polygons, cell_counts, cell_owner, area)
     r2_min = (cell_size / 4.0) ** 2
     empty = np.zeros(0, dtype=np.int32)
@@ -863,7 +859,7 @@ def make_operator(
     """
     if _is_mesh(points):
         if area is not None or visibility is not None or near_field is not None:
-            raise FormFactorError("make_operator(mesh, visibility, ...): pass the options by keyword")
+            raise ArgumentError("make_operator(mesh, visibility, ...): pass the options by keyword")
         mesh, visibility = points, normals
         poly, count, owner = mesh_cells(mesh)
         pos = mesh_positions(mesh)
@@ -872,7 +868,7 @@ def make_operator(
         )
         points, normals, area = pos, mesh.normals, mesh.area
     if visibility is None or near_field is None:
-        raise FormFactorError("make_operator needs visibility and near_field (or call it as make_operator(mesh, visibility))")
+        raise ArgumentError("make_operator needs visibility and near_field (or call it as make_operator(mesh, visibility))")
     return _make_operator(
         points, normals, area, visibility, near_field, memory_budget_bytes=memory_budget_bytes,
         dtype=dtype, kind=kind, tile=tile, cap_row_sums=cap_row_sums,
@@ -884,27 +880,27 @@ def _make_operator(points, normals, area, visibility, near_field, *, memory_budg
     points, normals, area = _check_mesh(points, normals, area)
     n = len(points)
     if near_field.n != n:
-        raise FormFactorError(f"near_field is for {near_field.n} points, the mesh has {n}")
+        raise ArgumentError(f"near_field is for {near_field.n} points, the mesh has {n}")
     if getattr(visibility, "n", n) != n:
-        raise FormFactorError(f"visibility is for {visibility.n} points, the mesh has {n}")
+        raise ArgumentError(f"visibility is for {visibility.n} points, the mesh has {n}")
     dtype = jnp.dtype(_default_dtype() if dtype is None else dtype)
     if dtype not in (jnp.dtype(jnp.float32), jnp.dtype(jnp.float64)):
-        raise FormFactorError(f"dtype must be float32 or float64, got {dtype}")
+        raise ArgumentError(f"dtype must be float32 or float64, got {dtype}")
     if dtype == jnp.dtype(jnp.float64) and not jax.config.jax_enable_x64:
-        raise FormFactorError("dtype float64 needs jax_enable_x64 (set JAX_ENABLE_X64=1)")
+        raise ArgumentError("dtype float64 needs jax_enable_x64 (set JAX_ENABLE_X64=1)")
     itemsize = dtype.itemsize
     if memory_budget_bytes is None:
         memory_budget_bytes = _available_bytes() // 2
     if kind is None:
         kind = "dense" if 3 * n * n * itemsize <= memory_budget_bytes else "tiled"
     if kind not in ("dense", "tiled"):
-        raise FormFactorError(f"kind must be 'dense' or 'tiled', got {kind!r}")
+        raise ArgumentError(f"kind must be 'dense' or 'tiled', got {kind!r}")
     all_visible = _vis_all_visible(visibility)
     bitorder = _vis_bitorder(visibility)
     if not all_visible:
         bits_np = np.asarray(visibility.bits, dtype=np.uint8)
         if bits_np.shape != (n, (n + 7) // 8):
-            raise FormFactorError(f"visibility.bits must be (n, ceil(n/8)) = ({n}, {(n + 7) // 8}), got {bits_np.shape}")
+            raise ArgumentError(f"visibility.bits must be (n, ceil(n/8)) = ({n}, {(n + 7) // 8}), got {bits_np.shape}")
     centre = 0.5 * (points.min(axis=0) + points.max(axis=0)) if n else np.zeros(3)
     scale = _length_scale(points)
     near_rows = jnp.asarray(near_field.rows, jnp.int32)
@@ -926,7 +922,7 @@ def _make_operator(points, normals, area, visibility, near_field, *, memory_budg
             # as many tiles as that needs, then as small as they can be: least padding
             tile = -(-n // -(-n // tile)) if n else 8
         if int(tile) < 1:
-            raise FormFactorError(f"tile must be >= 1, got {tile}")
+            raise ArgumentError(f"tile must be >= 1, got {tile}")
         tile = int(-(-int(tile) // 8) * 8)
         n_pad = max(tile, -(-n // tile) * tile)
         pad = n_pad - n
@@ -1012,18 +1008,18 @@ def gather_matrix(
         cell_polygons, cell_counts, cell_owner = mesh_cells(mesh)
         points, normals, area, cell_size = mesh_positions(mesh), mesh.normals, mesh.area, mesh.cell_size
     if area is None or visible is None or cell_polygons is None or cell_counts is None or cell_size is None:
-        raise FormFactorError("gather_matrix needs area, visible, cell_polygons, cell_counts and cell_size (or a mesh)")
+        raise ArgumentError("gather_matrix needs area, visible, cell_polygons, cell_counts and cell_size (or a mesh)")
     targets = np.asarray(targets, dtype=np.float64)
     target_normals = np.asarray(target_normals, dtype=np.float64)
     points, normals, area, cell_size = _check_mesh(points, normals, area, cell_size)
     s, n = len(targets), len(points)
     visible = np.asarray(visible, dtype=bool)
     if targets.shape != (s, 3) or target_normals.shape != (s, 3):
-        raise FormFactorError("targets and target_normals must be (S, 3)")
+        raise ArgumentError("targets and target_normals must be (S, 3)")
     if visible.shape != (s, n):
-        raise FormFactorError(f"visible must be (S, n) = ({s}, {n}), got {visible.shape}")
+        raise ArgumentError(f"visible must be (S, n) = ({s}, {n}), got {visible.shape}")
     if not (np.all(np.isfinite(targets)) and np.all(np.isfinite(target_normals))):
-        raise FormFactorError("targets or target_normals hold a NaN or an infinity")
+        raise ArgumentError("targets or target_normals hold a NaN or an infinity")
     cells = _Cells.build(cell_polygons, cell_counts, cell_owner, area)
     if s == 0 or n == 0:
         return np.zeros((s, n))

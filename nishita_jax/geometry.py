@@ -24,6 +24,7 @@ import numpy as np
 
 from ._tolerance import TOL
 from ._types import Float, Int, NDArray
+from .errors import GeometryError
 
 __all__ = [
     "GeometryError",
@@ -43,10 +44,6 @@ __all__ = [
 
 #: face order of `box_polyhedron`, and the keys of the scene file's `faces`.
 BOX_FACE_KEYS = ("x-", "x+", "y-", "y+", "z-", "z+")
-
-
-class GeometryError(ValueError):
-    """A polygon or polyhedron that cannot be used (degenerate, not convex)."""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

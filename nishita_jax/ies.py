@@ -43,6 +43,7 @@ import os
 import numpy as np
 
 from ._types import Float, NDArray
+from .errors import IESError
 
 __all__ = [
     "IESError",
@@ -52,10 +53,6 @@ __all__ = [
     "ies_angles",
     "ies_candela_toward",
 ]
-
-
-class IESError(ValueError):
-    """An IES file that cannot be read; the message names the line."""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -69,11 +69,11 @@ import numpy as np
 
 from ._tolerance import TOL
 from ._types import Bool, Float, Int, NDArray
+from .errors import ArgumentError, SceneError
 from .geometry import polygon_area, polygon_normal
 from .scene import Scene, Surface
 
 __all__ = [
-    "MeshError",
     "TARGET_CELLS",
     "MAX_NODES",
     "FaceGrid",
@@ -96,10 +96,6 @@ _READABLE = (1.0, 1.2, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0)
 _AREA_REL = 1e-12
 #: edges within this fraction of the longest count as equally long.
 _TIE_REL = 1e-9
-
-
-class MeshError(ValueError):
-    """A mesh that cannot be built or a lookup that cannot be answered."""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -178,7 +174,7 @@ class Mesh:
         for k in np.unique(self.material):
             name = self.material_names[k]
             if name not in materials:
-                raise MeshError(f"mesh.reflectance: no reflectance given for material {name!r}")
+                raise ArgumentError(f"mesh.reflectance: no reflectance given for material {name!r}")
             values[k] = float(materials[name])
         return values[self.material]
 
@@ -504,7 +500,7 @@ def _patch_faces(scene: Scene) -> list[list[tuple[int, int, Float[NDArray, "m 3"
                 out[g].append((p, si, verts))
                 found = True
         if not found:
-            raise MeshError(f"patch[{p}]: lies on no face of the room or of a solid")
+            raise SceneError(f"patch[{p}]: lies on no face of the room or of a solid")
     return out
 
 
@@ -611,7 +607,7 @@ def build_mesh(scene: Scene, width: float | None = None) -> Mesh:
         width = default_width(scene)
     width = float(width)
     if not (math.isfinite(width) and width > 0.0):
-        raise MeshError(f"mesh.width: must be a positive number of metres, got {width!r}")
+        raise SceneError(f"mesh.width: must be a positive number of metres, got {width!r}")
 
     surfaces = scene.surfaces
     offsets = face_offsets(scene)
@@ -647,7 +643,7 @@ def build_mesh(scene: Scene, width: float | None = None) -> Mesh:
 
     def rho(name: str) -> float:
         if name not in reflect:
-            raise MeshError(f"materials: no reflectance for material {name!r}")
+            raise SceneError(f"materials: no reflectance for material {name!r}")
         return float(reflect[name])
 
     # plan every face first, so that a too small width is refused before any work
@@ -670,7 +666,7 @@ def build_mesh(scene: Scene, width: float | None = None) -> Mesh:
             total_nodes += (nu + 1) * (nv + 1)
             plans.append((si, k, g, poly, normal, origin, eu, ev, nu, nv, wu, wv, tags, bright, patches))
     if total_nodes > MAX_NODES:
-        raise MeshError(
+        raise SceneError(
             f"mesh.width: {width:g} m would give {total_nodes} mesh nodes (at most {MAX_NODES}); choose a larger width"
         )
 
@@ -881,11 +877,11 @@ def interpolation_cells(
     face = np.asarray(face).astype(np.int64, copy=False).reshape(-1)
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(face) != len(points):
-        raise MeshError(f"interpolation_cells: {len(face)} faces for {len(points)} points")
+        raise ArgumentError(f"interpolation_cells: {len(face)} faces for {len(points)} points")
     if np.any((face < 0) | (face >= len(mesh.faces))):
-        raise MeshError(f"interpolation_cells: a face index is outside [0, {len(mesh.faces)})")
+        raise ArgumentError(f"interpolation_cells: a face index is outside [0, {len(mesh.faces)})")
     if not np.all(np.isfinite(points)):
-        raise MeshError("interpolation_cells: a point is not finite")
+        raise ArgumentError("interpolation_cells: a point is not finite")
     look = mesh._lookup
     rel = points - look["origin"][face]
     nu, nv = look["nu"][face], look["nv"][face]
@@ -950,5 +946,5 @@ def mesh_face_of(mesh: Mesh, global_face: Int[NDArray, " N"]) -> Int[NDArray, " 
     gf = np.asarray(global_face).astype(np.int64, copy=False)
     table = mesh._face_of_global
     if np.any((gf < 0) | (gf >= len(table))):
-        raise MeshError(f"mesh_face_of: a global face id is outside [0, {len(table)})")
+        raise ArgumentError(f"mesh_face_of: a global face id is outside [0, {len(table)})")
     return table[gf]

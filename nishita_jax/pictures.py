@@ -37,9 +37,9 @@ from typing import Any, Mapping
 import numpy as np
 
 from ._types import Float, NDArray
+from .errors import ArgumentError, UsageError
 
 __all__ = [
-    "PictureError",
     "IMAGE_EXTENSIONS",
     "VIRIDIS",
     "colour_map",
@@ -55,10 +55,6 @@ __all__ = [
     "check_image_path",
     "write_image",
 ]
-
-
-class PictureError(ValueError):
-    """An image that cannot be composed or written."""
 
 
 #: extension -> OpenImageIO format; 8-bit formats get RGB, "openexr" float channels.
@@ -129,9 +125,9 @@ def srgb_encode(c: Float[NDArray, "..."]) -> Float[NDArray, "..."]:
 def _check_finite(name: str, a: NDArray) -> NDArray:
     a = np.asarray(a, dtype=np.float64)
     if a.ndim != 2:
-        raise PictureError(f"{name} must be a 2-D (H, W) array, got shape {a.shape}")
+        raise ArgumentError(f"{name} must be a 2-D (H, W) array, got shape {a.shape}")
     if not np.all(np.isfinite(a)):
-        raise PictureError(f"{name} contains NaN or infinite values")
+        raise ArgumentError(f"{name} contains NaN or infinite values")
     return a
 
 
@@ -146,7 +142,7 @@ def tonemap(luminance: Float[NDArray, "H W"], *, key: float = _KEY) -> Float[NDA
     """
     lum = _check_finite("luminance", luminance)
     if np.any(lum < 0.0):
-        raise PictureError("luminance must be non-negative")
+        raise ArgumentError("luminance must be non-negative")
     pos = lum[lum > 0.0]
     if len(pos) == 0:
         return np.zeros(lum.shape + (3,))
@@ -229,9 +225,9 @@ def _unit_position(e: NDArray, vmin: float, vmax: float, log: bool) -> NDArray:
 def _check_scale(vmin: float, vmax: float, log: bool) -> tuple[float, float]:
     vmin, vmax = float(vmin), float(vmax)
     if not (np.isfinite(vmin) and np.isfinite(vmax) and vmax > vmin):
-        raise PictureError(f"the colour scale needs finite vmin < vmax, got vmin={vmin}, vmax={vmax}")
+        raise ArgumentError(f"the colour scale needs finite vmin < vmax, got vmin={vmin}, vmax={vmax}")
     if log and vmin <= 0.0:
-        raise PictureError(f"a logarithmic colour scale needs vmin > 0, got {vmin}")
+        raise ArgumentError(f"a logarithmic colour scale needs vmin > 0, got {vmin}")
     return vmin, vmax
 
 
@@ -439,7 +435,7 @@ def panels(
     """
     arrays = [_check_finite(n, a) for n, a in zip(("direct_plus_indirect", "direct", "no_shadow_total", "indirect"), (direct_plus_indirect, direct, no_shadow_total, indirect))]
     if len({a.shape for a in arrays}) != 1:
-        raise PictureError(f"the four panels must have one shape, got {[a.shape for a in arrays]}")
+        raise ArgumentError(f"the four panels must have one shape, got {[a.shape for a in arrays]}")
     if vmin is None or vmax is None:
         auto = auto_scale(arrays, log=log)
         vmin = auto[0] if vmin is None else vmin
@@ -480,11 +476,11 @@ def compose(picture: Any, view: str, *, log: bool = True, isolux: bool = False) 
     if view == "panels":
         free = _field(picture, "unshadowed")
         if free is None:
-            raise PictureError("view 'panels' needs the unshadowed illuminance: render with indirect_unshadowed")
+            raise ArgumentError("view 'panels' needs the unshadowed illuminance: render with indirect_unshadowed")
         four = [_field(picture, "illuminance"), _field(picture, "direct"), free, _field(picture, "indirect")]
         vmin, vmax = auto_scale(four, log=log)
         return panels(*four, vmin=vmin, vmax=vmax, log=log, isolux=isolux), {"kind": "false colour", "vmin": vmin, "vmax": vmax, "log": log}
-    raise PictureError(f"unknown view {view!r}: use luminance, illuminance or panels")
+    raise ArgumentError(f"unknown view {view!r}: use luminance, illuminance or panels")
 
 
 #: EXR channels: Picture field -> unit.
@@ -500,10 +496,10 @@ EXR_CHANNELS = {
 
 
 def check_image_path(path: str | os.PathLike) -> str:
-    """The OpenImageIO format ``path``'s extension asks for; `PictureError` if it is unknown."""
+    """The OpenImageIO format ``path``'s extension asks for; `UsageError` if it is unknown."""
     ext = os.path.splitext(os.fspath(path))[1].lower()
     if ext not in IMAGE_EXTENSIONS:
-        raise PictureError(f"cannot write {str(path)!r}: unknown image extension {ext!r} (use {', '.join(IMAGE_EXTENSIONS)})")
+        raise UsageError(f"cannot write {str(path)!r}: unknown image extension {ext!r} (use {', '.join(IMAGE_EXTENSIONS)})")
     return IMAGE_EXTENSIONS[ext]
 
 
@@ -515,7 +511,7 @@ def write_image(path: str | os.PathLike, picture: Any, view: str | None = None) 
     .exr: 32-bit float channels named as in `EXR_CHANNELS`, in physical units
     (no tone mapping), with the attributes ``nishita:scene``,
     ``nishita:camera`` (JSON), ``nishita:units`` (JSON) and ``nishita:view``.
-    An unknown extension raises `PictureError` before anything is done.
+    An unknown extension raises `UsageError` before anything is done.
     """
     import OpenImageIO as oiio
 
@@ -548,17 +544,17 @@ def write_image(path: str | os.PathLike, picture: Any, view: str | None = None) 
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=ext, dir=folder)
     except OSError as exc:
-        raise PictureError(f"cannot write {path!r}: {exc.strerror or exc}") from None
+        raise OSError(f"cannot write {path!r}: {exc.strerror or exc}") from None
     os.close(fd)
     try:
         out = oiio.ImageOutput.create(tmp)
         if out is None:
-            raise PictureError(f"cannot write {path!r}: OpenImageIO has no {fmt} writer ({oiio.geterror()})")
+            raise OSError(f"cannot write {path!r}: OpenImageIO has no {fmt} writer ({oiio.geterror()})")
         ok = out.open(tmp, spec) and out.write_image(np.ascontiguousarray(data))
         err = out.geterror()
         ok = out.close() and ok
         if not ok:
-            raise PictureError(f"cannot write {path!r}: {err or out.geterror() or 'OpenImageIO failed'}")
+            raise OSError(f"cannot write {path!r}: {err or out.geterror() or 'OpenImageIO failed'}")
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

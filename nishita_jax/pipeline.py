@@ -28,6 +28,7 @@ import numpy as np
 
 from ._tolerance import TOL
 from ._types import Array, Float, Int, NDArray
+from .errors import InternalError, SceneError
 from .scene import Scene
 from .sensors import Targets, scene_targets, target_weights, targets_on_faces
 from .solve import Series
@@ -329,7 +330,7 @@ def evaluate(prepared: Prepared, reflectance: dict[str, float] | None = None, li
     seconds["bounces"] = time.perf_counter() - t0
     for arr in (total, d_t, i_t):
         if not np.all(np.isfinite(arr)):
-            raise FloatingPointError(f"the interreflection did not give finite values ({code})")
+            raise InternalError(f"the interreflection did not give finite values ({code})")
     return Result(scene, prepared, total, e0, d_t, i_t, bounces, name, code, seconds)
 
 
@@ -350,8 +351,6 @@ def render_scene(scene: Scene, *, view: str = "luminance", samples: int | None =
     from .render import render
 
     if scene.camera is None:
-        from .scene import SceneError
-
         raise SceneError("camera: missing (render needs a [camera] table)")
     prepared = prepare(scene, unshadowed_operator=(view == "panels"))
     result = evaluate(prepared)

@@ -46,11 +46,11 @@ import numpy as np
 
 from ._tolerance import TOL
 from ._types import Float, Int, NDArray
+from .errors import ArgumentError
 from .geometry import polygon_normal
 from .scene import Camera, Scene, Surface
 
 __all__ = [
-    "RenderError",
     "Hit",
     "Picture",
     "VIEWS",
@@ -68,10 +68,6 @@ VIEWS = ("luminance", "illuminance", "panels")
 
 #: rays per chunk: bounds the (rays x planes) work arrays to tens of MB.
 DEFAULT_CHUNK = 1 << 16
-
-
-class RenderError(ValueError):
-    """A camera, view or input array that cannot be rendered."""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -148,12 +144,12 @@ def _camera_frame(camera: Camera) -> tuple[NDArray, NDArray, NDArray]:
     forward = np.asarray(camera.target, dtype=np.float64) - eye
     length = np.linalg.norm(forward)
     if not (np.all(np.isfinite(forward)) and length > 0.0):
-        raise RenderError("camera: eye and target must be distinct finite points")
+        raise ArgumentError("camera: eye and target must be distinct finite points")
     forward = forward / length
     right = np.cross(forward, np.asarray(camera.up, dtype=np.float64))
     rlength = np.linalg.norm(right)
     if not (np.isfinite(rlength) and rlength > 1e-9):
-        raise RenderError("camera: up must not be parallel to the view direction (target - eye)")
+        raise ArgumentError("camera: up must not be parallel to the view direction (target - eye)")
     right = right / rlength
     return forward, right, np.cross(right, forward)
 
@@ -172,12 +168,12 @@ def camera_rays(camera: Camera, samples: int) -> tuple[Float[NDArray, "R 3"], Fl
     """
     samples = int(samples)
     if samples < 1:
-        raise RenderError(f"samples must be a positive integer, got {samples}")
+        raise ArgumentError(f"samples must be a positive integer, got {samples}")
     width, height = int(camera.width), int(camera.height)
     if width < 1 or height < 1:
-        raise RenderError(f"camera: width and height must be positive, got {width} x {height}")
+        raise ArgumentError(f"camera: width and height must be positive, got {width} x {height}")
     if not 0.0 < float(camera.fov) < 180.0:
-        raise RenderError(f"camera: fov must lie strictly between 0 and 180 degrees, got {camera.fov}")
+        raise ArgumentError(f"camera: fov must lie strictly between 0 and 180 degrees, got {camera.fov}")
     forward, right, up = _camera_frame(camera)
     half = np.tan(np.radians(float(camera.fov)) / 2.0)
     k, m = _subgrid(samples)
@@ -270,7 +266,7 @@ def cast_rays(
     origins = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
     directions = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
     if origins.shape != directions.shape:
-        raise RenderError(f"origins {origins.shape} and directions {directions.shape} differ in shape")
+        raise ArgumentError(f"origins {origins.shape} and directions {directions.shape} differ in shape")
     n = len(origins)
     if not surfaces or n == 0:
         return _miss(n)
@@ -363,7 +359,7 @@ def face_reflectance(scene: Scene) -> Float[NDArray, " F"]:
     for surf in scene.surfaces:
         for name in surf.face_materials:
             if name not in scene.materials:
-                raise RenderError(f"materials: no reflectance for {name!r} (surface {surf.name!r})")
+                raise ArgumentError(f"materials: no reflectance for {name!r} (surface {surf.name!r})")
             rho.append(float(scene.materials[name]))
     return np.asarray(rho, dtype=np.float64)
 
@@ -384,7 +380,7 @@ def _mesh_api() -> Any:
     try:
         from . import mesh as mesh_module
     except ImportError as exc:  # pragma: no cover - until nishita_jax.mesh exists
-        raise RenderError(f"indirect light needs nishita_jax.mesh ({exc}); pass lookup=") from None
+        raise ArgumentError(f"indirect light needs nishita_jax.mesh ({exc}); pass lookup=") from None
     return mesh_module
 
 
@@ -469,7 +465,7 @@ def _default_direct() -> Callable[..., Any]:
     try:
         from .shadows import direct_illuminance
     except ImportError as exc:  # pragma: no cover - until nishita_jax.shadows exists
-        raise RenderError(f"direct light needs nishita_jax.shadows ({exc}); pass direct_fn=") from None
+        raise ArgumentError(f"direct light needs nishita_jax.shadows ({exc}); pass direct_fn=") from None
     return direct_illuminance
 
 
@@ -526,21 +522,21 @@ def render(
     chunk:               rays per chunk (memory bound)
     """
     if view not in VIEWS:
-        raise RenderError(f"view must be one of {', '.join(VIEWS)}; got {view!r}")
+        raise ArgumentError(f"view must be one of {', '.join(VIEWS)}; got {view!r}")
     camera = scene.camera
     if camera is None:
-        raise RenderError("camera: the scene has no [camera] table to render")
+        raise ArgumentError("camera: the scene has no [camera] table to render")
     samples = int(camera.samples if samples is None else samples)
     if view == "panels" and indirect_unshadowed is None:
-        raise RenderError("view 'panels' needs indirect_unshadowed (the interreflection solved without shadows)")
+        raise ArgumentError("view 'panels' needs indirect_unshadowed (the interreflection solved without shadows)")
     if mesh is not None:
         for name, arr in (("indirect_at_points", indirect_at_points), ("indirect_unshadowed", indirect_unshadowed)):
             if arr is None and name == "indirect_at_points":
-                raise RenderError("indirect_at_points is required when a mesh is given")
+                raise ArgumentError("indirect_at_points is required when a mesh is given")
             if arr is not None:
                 a = np.asarray(arr, dtype=np.float64)
                 if a.shape != (mesh.n,) or not np.all(np.isfinite(a)):
-                    raise RenderError(f"{name} must be {mesh.n} finite values (one per mesh point), got shape {a.shape}")
+                    raise ArgumentError(f"{name} must be {mesh.n} finite values (one per mesh point), got shape {a.shape}")
     direct_fn = _default_direct() if direct_fn is None else direct_fn
     if mesh is not None and lookup is None:
         lookup = _mesh_api()

@@ -13,6 +13,8 @@ from typing import IO, Any
 
 import numpy as np
 
+from .errors import InternalError
+
 __all__ = ["describe_scene", "solve_summary", "write_solve_csv", "write_solve_json", "fit_summary", "write_fit_json", "finite"]
 
 CSV_HEADER = ["name", "x", "y", "z", "nx", "ny", "nz", "direct", "indirect", "total"]
@@ -28,7 +30,7 @@ def finite(x: Any) -> Any:
         return finite(x.tolist())
     if isinstance(x, (np.floating, float)):
         if not math.isfinite(float(x)):
-            raise FloatingPointError("a non-finite number was about to be written; this is a bug, please report it")
+            raise InternalError("a non-finite number was about to be written; this is a bug, please report it")
         return float(x)
     if isinstance(x, np.integer):
         return int(x)
@@ -38,7 +40,7 @@ def finite(x: Any) -> Any:
 def _num(x: float) -> str:
     x = float(x)
     if not math.isfinite(x):
-        raise FloatingPointError("a non-finite number was about to be written; this is a bug, please report it")
+        raise InternalError("a non-finite number was about to be written; this is a bug, please report it")
     return repr(x)
 
 

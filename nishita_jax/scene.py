@@ -21,6 +21,7 @@ from typing import Literal, Union
 import numpy as np
 
 from ._types import Float, Int, NDArray
+from .errors import SceneError
 from .geometry import ConvexPolyhedron, polygon_area, polygon_normal
 
 __all__ = [
@@ -41,10 +42,6 @@ __all__ = [
     "FitSettings",
     "Scene",
 ]
-
-
-class SceneError(ValueError):
-    """A scene that breaks the contract; the message names the table and key."""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -22,10 +22,10 @@ from typing import Any, Mapping
 import numpy as np
 
 from ._tolerance import TOL
+from .errors import GeometryError, SceneError
 from .geometry import (
     BOX_FACE_KEYS,
     ConvexPolyhedron,
-    GeometryError,
     box_polyhedron,
     hull_polyhedron,
     polygon_area,
@@ -45,7 +45,6 @@ from .scene import (
     PointLight,
     PolyhedronLight,
     Scene,
-    SceneError,
     Sensor,
     SolveSettings,
     Surface,
@@ -568,7 +567,7 @@ def scene_to_dict(scene: Scene) -> dict:
                 d["material"] = s.face_materials[0]
         else:
             if len(mats) > 1:
-                raise ValueError(f"{s.name}: per-face materials of a non-box surface cannot be written to a scene file")
+                raise SceneError(f"{s.name}: per-face materials of a non-box surface cannot be written to a scene file")
             d.update(vertices=_list(poly.vertices), material=s.face_materials[0])
         return d
 

@@ -88,12 +88,12 @@ import numpy as np
 from ._polyclip import clip_halfspace, clip_halfspaces, padded_edges
 from ._tolerance import TOL
 from ._types import Bool, Float, Int, NDArray
+from .errors import ArgumentError
 from .direct import illuminance, lambert_edge_terms, polygon_illuminance, segment_illuminance
 from .geometry import ConvexPolyhedron, plane_basis, polygon_normal, segments_blocked
 from .scene import AreaLight, IESPointLight, LinearLight, PointLight, PolyhedronLight
 
 __all__ = [
-    "ShadowError",
     "ShadowVolumes",
     "DirectResult",
     "shadow_volumes",
@@ -128,10 +128,6 @@ _TOUCH = 1e-6
 _MAX_STRETCH = 1e6
 #: elements of the largest temporary of the exact path, per chunk.
 _CHUNK_ELEMENTS = 2_000_000
-
-
-class ShadowError(ValueError):
-    """Arguments that cannot be shadowed (bad shapes, owners, length scale)."""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -802,7 +798,7 @@ def _light_shadowed(light, points, normals, free, occluders, owner, scale):
         all_dark &= active & ~all_lit
         e = np.where(all_lit, free, np.where(all_dark, 0.0, np.maximum(total, 0.0)))
         return e, all_lit, all_dark, active & ~all_lit & ~all_dark
-    raise ShadowError(f"unknown light type {type(light).__name__}")
+    raise ArgumentError(f"unknown light type {type(light).__name__}")
 
 
 def direct_illuminance(
@@ -831,28 +827,28 @@ def direct_illuminance(
     points = np.asarray(points, dtype=np.float64)
     normals = np.asarray(normals, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3:
-        raise ShadowError(f"points must have shape (N, 3), got {points.shape}")
+        raise ArgumentError(f"points must have shape (N, 3), got {points.shape}")
     if normals.shape != points.shape:
-        raise ShadowError(f"normals must have shape {points.shape}, got {normals.shape}")
+        raise ArgumentError(f"normals must have shape {points.shape}, got {normals.shape}")
     if not (np.all(np.isfinite(points)) and np.all(np.isfinite(normals))):
-        raise ShadowError("points and normals must be finite")
+        raise ArgumentError("points and normals must be finite")
     if np.any(np.linalg.norm(normals, axis=1) == 0.0):
-        raise ShadowError("a normal has zero length")
+        raise ArgumentError("a normal has zero length")
     normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
     if not (np.isfinite(length_scale) and length_scale > 0.0):
-        raise ShadowError(f"length_scale must be a positive number, got {length_scale!r}")
+        raise ArgumentError(f"length_scale must be a positive number, got {length_scale!r}")
     occluders = tuple(occluders)
     for k, o in enumerate(occluders):
         if not isinstance(o, ConvexPolyhedron):
-            raise ShadowError(f"occluder {k} is a {type(o).__name__}, not a ConvexPolyhedron")
+            raise ArgumentError(f"occluder {k} is a {type(o).__name__}, not a ConvexPolyhedron")
     n = len(points)
     if owner is None:
         owner = np.full(n, -1, dtype=np.int64)
     owner = np.asarray(owner)
     if owner.shape != (n,) or not np.issubdtype(owner.dtype, np.integer):
-        raise ShadowError(f"owner must be an integer array of shape ({n},), got {owner.dtype} {owner.shape}")
+        raise ArgumentError(f"owner must be an integer array of shape ({n},), got {owner.dtype} {owner.shape}")
     if np.any(owner < -1) or np.any(owner >= len(occluders)):
-        raise ShadowError(f"owner values must lie in [-1, {len(occluders) - 1}]")
+        raise ArgumentError(f"owner values must lie in [-1, {len(occluders) - 1}]")
     lights = tuple(lights)
     per_light = np.zeros((len(lights), n))
     counts = np.zeros((4, len(lights)), dtype=np.int64)
@@ -861,7 +857,7 @@ def direct_illuminance(
     for li, light in enumerate(lights):
         clock = time.perf_counter()
         if not isinstance(light, (PointLight, IESPointLight, LinearLight, AreaLight, PolyhedronLight)):
-            raise ShadowError(f"light {li} is a {type(light).__name__}, not a scene light")
+            raise ArgumentError(f"light {li} is a {type(light).__name__}, not a scene light")
         free = illuminance(light, points, normals)
         if shadows and occluders and n:
             e, lit, umbra, exact = _light_shadowed(light, points, normals, free, occluders, owner, length_scale)

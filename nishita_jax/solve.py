@@ -41,9 +41,9 @@ import jax.numpy as jnp
 import lineax as lx
 
 from ._types import Array, Float, Int
+from .errors import ArgumentError
 
 __all__ = [
-    "SolveError",
     "RESULTS",
     "result_name",
     "Series",
@@ -51,10 +51,6 @@ __all__ = [
     "InterreflectionSolution",
     "solve_interreflection",
 ]
-
-
-class SolveError(ValueError):
-    """Options or inputs that the interreflection cannot work with."""
 
 
 class RESULTS(eqx.Enumeration):
@@ -107,11 +103,11 @@ class Series(eqx.Module):
 
     def __check_init__(self):
         if self.bounces is not None and (not isinstance(self.bounces, int) or isinstance(self.bounces, bool) or self.bounces < 0):
-            raise SolveError(f"Series: bounces must be None ('auto') or an int >= 0, got {self.bounces!r}")
+            raise ArgumentError(f"Series: bounces must be None ('auto') or an int >= 0, got {self.bounces!r}")
         if not isinstance(self.max_bounces, int) or isinstance(self.max_bounces, bool) or self.max_bounces < 1:
-            raise SolveError(f"Series: max_bounces must be an int >= 1, got {self.max_bounces!r}")
+            raise ArgumentError(f"Series: max_bounces must be an int >= 1, got {self.max_bounces!r}")
         if _is_python_number(self.rtol) and not (0.0 < self.rtol < 1.0):
-            raise SolveError(f"Series: rtol must lie in (0, 1), got {self.rtol!r}")
+            raise ArgumentError(f"Series: rtol must lie in (0, 1), got {self.rtol!r}")
 
 
 class LinearSolve(eqx.Module):
@@ -129,11 +125,11 @@ class LinearSolve(eqx.Module):
 
     def __check_init__(self):
         if _is_python_number(self.rtol) and not (0.0 < self.rtol < 1.0):
-            raise SolveError(f"LinearSolve: rtol must lie in (0, 1), got {self.rtol!r}")
+            raise ArgumentError(f"LinearSolve: rtol must lie in (0, 1), got {self.rtol!r}")
         for name in ("max_steps", "restart"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise SolveError(f"LinearSolve: {name} must be an int >= 1, got {v!r}")
+                raise ArgumentError(f"LinearSolve: {name} must be an int >= 1, got {v!r}")
 
 
 class InterreflectionSolution(eqx.Module):
@@ -305,21 +301,21 @@ def solve_interreflection(
     fixed K and a linear solve ignore it.  Works inside jit and under jax.grad w.r.t. rho and E0.
     """
     if not isinstance(method, (Series, LinearSolve)):
-        raise SolveError(f"method must be Series(...) or LinearSolve(...), got {type(method).__name__}")
+        raise ArgumentError(f"method must be Series(...) or LinearSolve(...), got {type(method).__name__}")
     if return_bounces and not isinstance(method, Series):
-        raise SolveError("return_bounces: per-bounce contributions exist only for Series(...), not for a linear solve")
+        raise ArgumentError("return_bounces: per-bounce contributions exist only for Series(...), not for a linear solve")
     n = operator.n
     dtype = operator.dtype
     rho = jnp.asarray(rho)
     E0 = jnp.asarray(E0)
     if rho.shape != (n,):
-        raise SolveError(f"rho must have shape ({n},), got {rho.shape}")
+        raise ArgumentError(f"rho must have shape ({n},), got {rho.shape}")
     if E0.shape != (n,):
-        raise SolveError(f"E0 must have shape ({n},), got {E0.shape}")
+        raise ArgumentError(f"E0 must have shape ({n},), got {E0.shape}")
     if guess is not None:
         guess = jnp.asarray(guess)
         if guess.shape != (n,):
-            raise SolveError(f"guess must have shape ({n},), got {guess.shape}")
+            raise ArgumentError(f"guess must have shape ({n},), got {guess.shape}")
         # a fixed K means the K-bounce sum itself, which a guess would change
         guess = guess.astype(dtype) if isinstance(method, Series) and method.bounces is None else None
     # a Python float option would be static under filter_jit: make it traced

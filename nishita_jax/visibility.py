@@ -74,6 +74,7 @@ import numpy as np
 
 from ._tolerance import TOL
 from ._types import Bool, Float, Int, NDArray
+from .errors import ArgumentError, GeometryError
 from .geometry import ConvexPolyhedron, GeometryError
 
 try:
@@ -88,7 +89,6 @@ except ImportError:  # the NumPy backend then answers every query
 
 __all__ = [
     "HAVE_EMBREE",
-    "VisibilityError",
     "Occluders",
     "PackedVisibility",
     "segments_visible",
@@ -112,10 +112,6 @@ _OUTCODE_MASK = np.uint64(0x3F3F3F3F3F3F3F3F)
 _BEHIND_BIT = 6
 _LOW7 = np.uint64(0x7F7F7F7F7F7F7F7F)
 _HIGH = np.uint64(0x8080808080808080)
-
-
-class VisibilityError(ValueError):
-    """Bad input to a visibility query (shapes, non-finite values, tile size)."""
 
 
 # --------------------------------------------------------------------------
@@ -294,11 +290,11 @@ class Occluders:
         polys = tuple(polyhedra)
         for p in polys:
             if not isinstance(p, ConvexPolyhedron):
-                raise VisibilityError(f"occluders must be ConvexPolyhedron, got {type(p).__name__}")
+                raise ArgumentError(f"occluders must be ConvexPolyhedron, got {type(p).__name__}")
             if not np.all(np.isfinite(p.planes)) or not np.all(np.isfinite(p.vertices)):
-                raise VisibilityError("an occluder has a non-finite vertex or plane")
+                raise ArgumentError("an occluder has a non-finite vertex or plane")
         if use_embree and not HAVE_EMBREE:
-            raise VisibilityError("use_embree=True but embreex cannot be imported")
+            raise ArgumentError("use_embree=True but embreex cannot be imported")
         self.polyhedra = polys
         self.bounds = np.array([p.bounds for p in polys]).reshape(-1, 2, 3)
         if not polys:
@@ -534,18 +530,18 @@ def _resolve(
 def _check_points(name: str, x: Any, n: int | None = None) -> NDArray:
     arr = np.asarray(x, dtype=np.float64)
     if arr.ndim != 2 or arr.shape[1] != 3:
-        raise VisibilityError(f"{name} must have shape (n, 3), got {arr.shape}")
+        raise ArgumentError(f"{name} must have shape (n, 3), got {arr.shape}")
     if n is not None and len(arr) != n:
-        raise VisibilityError(f"{name} has {len(arr)} rows, expected {n}")
+        raise ArgumentError(f"{name} has {len(arr)} rows, expected {n}")
     if not np.all(np.isfinite(arr)):
-        raise VisibilityError(f"{name} has a NaN or infinite entry")
+        raise ArgumentError(f"{name} has a NaN or infinite entry")
     return arr
 
 
 def _check_scale(length_scale: Any) -> float:
     s = float(length_scale)
     if not (np.isfinite(s) and s > 0.0):
-        raise VisibilityError(f"length_scale must be positive and finite, got {length_scale!r}")
+        raise ArgumentError(f"length_scale must be positive and finite, got {length_scale!r}")
     return s
 
 
@@ -553,7 +549,7 @@ def _unit_normals(name: str, x: Any, n: int) -> NDArray:
     arr = _check_points(name, x, n)
     norm = np.linalg.norm(arr, axis=1)
     if np.any(norm == 0.0):
-        raise VisibilityError(f"{name} has a zero-length row")
+        raise ArgumentError(f"{name} has a zero-length row")
     return arr / norm[:, None]
 
 
@@ -706,7 +702,7 @@ class PackedVisibility:
     def rows(self, i0: int, i1: int) -> Bool[NDArray, "k n"]:
         """v[i0:i1, :] as bool."""
         if not (0 <= i0 <= i1 <= self.n):
-            raise VisibilityError(f"rows({i0}, {i1}) outside 0..{self.n}")
+            raise ArgumentError(f"rows({i0}, {i1}) outside 0..{self.n}")
         if self.bits is None:
             return np.ones((i1 - i0, self.n), dtype=bool)
         return np.unpackbits(self.bits[i0:i1], axis=1, count=self.n, bitorder=self.bitorder).astype(bool)
@@ -802,9 +798,9 @@ def visibility_matrix(
     nrm = _unit_normals("normals", normals, n)
     scale = _check_scale(length_scale)
     if int(tile) < 1:
-        raise VisibilityError(f"tile must be a positive integer, got {tile!r}")
+        raise ArgumentError(f"tile must be a positive integer, got {tile!r}")
     if int(block) < 1:
-        raise VisibilityError(f"block must be a positive integer, got {block!r}")
+        raise ArgumentError(f"block must be a positive integer, got {block!r}")
     tile = 8 * ((int(tile) + 7) // 8)
     if occluders.empty or n < 2:
         return dataclasses.replace(PackedVisibility.all_ones(n), seconds=time.perf_counter() - t0)

@@ -40,12 +40,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._types import Array, Float, Int
+from .errors import ArgumentError
 
-__all__ = ["WarmStartError", "ReflectanceBasis", "reflectance_basis", "basis_guess"]
-
-
-class WarmStartError(ValueError):
-    """A reflectance basis that cannot be built."""
+__all__ = [ "ReflectanceBasis", "reflectance_basis", "basis_guess"]
 
 
 class ReflectanceBasis(eqx.Module):
@@ -72,9 +69,9 @@ def reflectance_basis(
     singular value is below rtol times the largest are dropped.
     """
     if not hasattr(operator, "as_matrix") or getattr(operator, "kind", "dense") != "dense":
-        raise WarmStartError("a reflectance basis needs dense form factors (G U over tiles would recompute G r times)")
+        raise ArgumentError("a reflectance basis needs dense form factors (G U over tiles would recompute G r times)")
     if int(bounces) < 1:
-        raise WarmStartError(f"bounces must be at least 1, got {bounces!r}")
+        raise ArgumentError(f"bounces must be at least 1, got {bounces!r}")
     # built once in NumPy float64 (eager JAX would compile every little op on first use)
     g = np.asarray(operator.as_matrix())
     dtype = g.dtype

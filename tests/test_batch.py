@@ -6,6 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from helpers import fit_room_toml
+from nishita_jax.errors import ArgumentError
 from nishita_jax import batch as B
 from nishita_jax import pipeline
 from nishita_jax.scenefile import loads_scene
@@ -118,19 +119,19 @@ def test_broadcast_light_scale(prepared):
     ],
 )
 def test_bad_batches_are_refused(prepared, reflectances, scales, match):
-    with pytest.raises(B.BatchError, match=match):
+    with pytest.raises(ArgumentError, match=match):
         B.solve_batch(prepared, reflectances, scales)
 
 
 @pytest.mark.parametrize("chunk", [0, 1.5, True])
 def test_bad_chunk_is_refused(prepared, chunk):
-    with pytest.raises(B.BatchError, match="chunk must be a positive integer"):
+    with pytest.raises(ArgumentError, match="chunk must be a positive integer"):
         B.solve_batch(prepared, [{}], chunk=chunk)
 
 
 def test_unknown_grid_is_refused(prepared):
     res = B.solve_batch(prepared, [{}], method=Series(bounces=2))
-    with pytest.raises(B.BatchError, match="no grid named 'desk'"):
+    with pytest.raises(ArgumentError, match="no grid named 'desk'"):
         res.grid_total("desk", prepared.targets)
 
 

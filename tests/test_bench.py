@@ -9,6 +9,7 @@ import tomllib
 import numpy as np
 import pytest
 
+from nishita_jax.errors import ArgumentError
 from nishita_jax import bench
 from nishita_jax.export import sensor_targets
 from nishita_jax.pipeline import evaluate, prepare
@@ -45,7 +46,7 @@ def test_setting_for_error_follows_the_monte_carlo_law():
     assert bench.setting_for_error(ladder, 0.02 * 2**-0.5) == (1024, "interpolated as error ~ setting^-1/2")
     assert bench.setting_for_error(ladder, 0.05)[0] == 128
     assert bench.setting_for_error(ladder, 0.005) == (8192, "extrapolated past the finest setting")
-    with pytest.raises(bench.BenchError):
+    with pytest.raises(ArgumentError):
         bench.setting_for_error([], 0.01)
 
 
@@ -132,7 +133,7 @@ def test_sphere_reference_matches_the_solution():
 
 
 def test_bench_errors_are_value_errors():
-    with pytest.raises(bench.BenchError):
+    with pytest.raises(ArgumentError):
         bench.sphere_reference(bench._example("computer-room"))
     with pytest.raises(ValueError):
         bench._toml_value(float("nan"))

@@ -145,3 +145,47 @@ def test_bench_gets_its_options(monkeypatch):
     monkeypatch.setattr(bench, "main", lambda argv: seen.append(list(argv)) or 0)
     assert main(["bench", "peers", "--quick", "--out", "somewhere"]) == 0
     assert seen == [["peers", "--quick", "--out", "somewhere"]]
+
+
+def test_input_errors_exit_2_internal_errors_exit_1_with_a_traceback(small, capsys, monkeypatch):
+    # an input error: one line naming the key, exit 2, no traceback
+    bad = small.parent / "bad.toml"
+    bad.write_text(SMALL.replace("luminance = 2000", "luminance = -1"))
+    assert main(["solve", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "light[0].luminance" in err and "Traceback" not in err
+
+    # an internal error (here: an argument error inside a stage, which valid
+    # input never causes) is a bug: traceback, a request for a report, exit 1
+    import nishita_jax.pipeline as pipeline
+    from nishita_jax.errors import ArgumentError
+
+    def broken(*args, **kwargs):
+        raise ArgumentError("points must have shape (N, 3), got (4,)")
+
+    monkeypatch.setattr(pipeline, "prepare", broken)
+    assert main(["solve", str(small)]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" in err and "ArgumentError" in err and "please report it" in err
+
+
+def test_every_error_of_the_package_belongs_to_one_family():
+    import inspect
+
+    import nishita_jax as nj
+    from nishita_jax import errors
+
+    classes = [c for _, c in inspect.getmembers(errors, inspect.isclass) if issubclass(c, Exception)]
+    for c in classes:
+        assert issubclass(c, errors.NishitaError)
+        if c not in (errors.NishitaError,):
+            assert issubclass(c, errors.InputError) != issubclass(c, errors.InternalError), c
+    # no module of the package defines an exception class of its own
+    import pkgutil, importlib
+
+    for info in pkgutil.walk_packages(nj.__path__, "nishita_jax."):
+        if info.name.endswith("__main__"):
+            continue
+        mod = importlib.import_module(info.name)
+        own = [c for _, c in inspect.getmembers(mod, inspect.isclass) if issubclass(c, BaseException) and c.__module__ == mod.__name__]
+        assert own == [] or mod is errors, (info.name, own)

@@ -14,9 +14,9 @@ from hypothesis import given, strategies as st
 from scipy.integrate import quad
 from scipy.spatial.transform import Rotation
 
+from nishita_jax.errors import ArgumentError
 from nishita_jax import _polyclip
 from nishita_jax.direct import (
-    DirectError,
     illuminance,
     lambert_edge_terms,
     point_illuminance,
@@ -385,11 +385,11 @@ def test_polygon_bad_cases():
 
 
 def test_polygon_refuses_bad_input():
-    with pytest.raises(DirectError, match="no area"):
+    with pytest.raises(ArgumentError, match="no area"):
         polygon_illuminance(np.zeros((1, 3)), np.array([[0, 0, 1.0]]), np.zeros((3, 3)), 1.0)
-    with pytest.raises(DirectError, match="zero length"):
+    with pytest.raises(ArgumentError, match="zero length"):
         polygon_illuminance(np.zeros((1, 3)), np.zeros((1, 3)), np.eye(3), 1.0)
-    with pytest.raises(DirectError, match="finite"):
+    with pytest.raises(ArgumentError, match="finite"):
         polygon_illuminance(np.full((1, 3), np.nan), np.ones((1, 3)), np.eye(3), 1.0)
 
 
@@ -608,7 +608,7 @@ def test_tube_pieces_add_up(rng):
     # out-of-range parameters are clamped
     clamp = segment_illuminance(p, n, s, e, 3.0, np.full((len(p), 1), -2.0), np.full((len(p), 1), 5.0))
     np.testing.assert_allclose(clamp, whole, rtol=1e-15)
-    with pytest.raises(DirectError, match="both"):
+    with pytest.raises(ArgumentError, match="both"):
         segment_illuminance(p, n, s, e, 3.0, t0)
 
 
@@ -656,5 +656,5 @@ def test_illuminance_dispatch(rng):
     ]
     for light, want in pairs:
         np.testing.assert_array_equal(illuminance(light, p, n), want)
-    with pytest.raises(DirectError, match="unknown light"):
+    with pytest.raises(ArgumentError, match="unknown light"):
         illuminance(object(), p, n)

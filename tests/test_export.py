@@ -24,10 +24,9 @@ from hypothesis import strategies as st
 from scipy.integrate import quad
 from scipy.spatial.transform import Rotation
 
+from nishita_jax.errors import ArgumentError, ExportError, PeerMissingError, UsageError
 from nishita_jax.export import (
     RADIANCE_EFFICACY,
-    ExportError,
-    PeerMissingError,
     _euler_matrix,
     _xform_angles,
     cmd_export,
@@ -328,13 +327,13 @@ def test_refusals(tmp_path):
     scene = ies_scene(tmp_path, [0, 0, -1], [1, 0, 0], [])
     with pytest.raises(ExportError, match="light\\[0\\].*IES"):
         export_mitsuba(scene, tmp_path / "x.xml")
-    with pytest.raises(ExportError, match="sources"):
+    with pytest.raises(ArgumentError, match="sources"):
         export_radiance(scene, tmp_path, sources="glow")
-    with pytest.raises(ExportError, match="no such folder"):
+    with pytest.raises(UsageError, match="no such folder"):
         export_radiance(scene, tmp_path / "missing")
-    with pytest.raises(ExportError, match="no run.sh"):
+    with pytest.raises(UsageError, match="no run.sh"):
         run_radiance(tmp_path)
-    with pytest.raises(ExportError, match="rtrace setting"):
+    with pytest.raises(ArgumentError, match="rtrace setting"):
         export_radiance(scene, tmp_path, settings={"ab; rm": 1})
 
 
@@ -353,7 +352,6 @@ def test_missing_radiance_is_named(monkeypatch, tmp_path):
 
 
 def test_cmd_export_writes_both(tmp_path, capsys):
-    from nishita_jax.cli import UsageError
 
     args = argparse.Namespace(scene=None, example="empty-room", radiance=str(tmp_path / "rad"), mitsuba=str(tmp_path / "room.xml"))
     assert cmd_export(args) == 0

@@ -17,6 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from helpers import FIT_ROOM_TRUTH, fit_room_sensors, fit_room_toml
+from nishita_jax.errors import ArgumentError
 from nishita_jax import fit as F
 from nishita_jax import pipeline
 from nishita_jax.cli import main
@@ -201,7 +202,7 @@ def test_too_few_readings_are_refused_naming_measured(prepared):
     ],
 )
 def test_bad_options_are_refused(prepared, clean, kwargs, match):
-    with pytest.raises(F.FitError, match=match):
+    with pytest.raises(ArgumentError, match=match):
         F.fit(prepared, free=FREE, measured=clean, **kwargs)
 
 
@@ -288,9 +289,9 @@ def test_light_scale_gradient_is_each_lights_share(prepared):
 
 
 def test_sensor_jacobian_refuses_bad_input(prepared):
-    with pytest.raises(F.FitError, match="mode"):
+    with pytest.raises(ArgumentError, match="mode"):
         F.sensor_jacobian(prepared, mode="central")
-    with pytest.raises(F.FitError, match="one value per light"):
+    with pytest.raises(ArgumentError, match="one value per light"):
         F.sensor_jacobian(prepared, light_scale=[1.0])
 
 

@@ -21,9 +21,9 @@ from helpers import (
 from hypothesis import given, settings
 from scipy.spatial.transform import Rotation
 
+from nishita_jax.errors import ArgumentError
 from nishita_jax import formfactor as ff
 from nishita_jax.formfactor import (
-    FormFactorError,
     cell_centroids,
     gather_matrix,
     make_operator,
@@ -508,22 +508,22 @@ def test_make_operator_refuses_bad_input():
     vis = FormfactorVisibility.ones(n)
     args = (m["positions"], m["normals"], m["area"], m["cell_polygons"], m["cell_counts"], m["cell_size"])
     nf = near_field(*args, vis)
-    with pytest.raises(FormFactorError, match="NaN"):
+    with pytest.raises(ArgumentError, match="NaN"):
         bad = m["positions"].copy()
         bad[3, 1] = np.nan
         make_operator(bad, m["normals"], m["area"], vis, nf)
-    with pytest.raises(FormFactorError, match="visibility is for"):
+    with pytest.raises(ArgumentError, match="visibility is for"):
         make_operator(m["positions"], m["normals"], m["area"], FormfactorVisibility.ones(n + 1), nf)
-    with pytest.raises(FormFactorError, match="bits"):
+    with pytest.raises(ArgumentError, match="bits"):
         make_operator(m["positions"], m["normals"], m["area"],
                       FormfactorVisibility(n=n, bits=np.zeros((n, 1), np.uint8)), nf)
-    with pytest.raises(FormFactorError, match="kind"):
+    with pytest.raises(ArgumentError, match="kind"):
         make_operator(m["positions"], m["normals"], m["area"], vis, nf, kind="sparse")
-    with pytest.raises(FormFactorError, match="cell_size"):
+    with pytest.raises(ArgumentError, match="cell_size"):
         near_field(*args[:5], -m["cell_size"], vis)
-    with pytest.raises(FormFactorError, match="cell_owner"):
+    with pytest.raises(ArgumentError, match="cell_owner"):
         near_field(*args, vis, cell_owner=np.full(n, n))
-    assert issubclass(FormFactorError, ValueError)
+    assert issubclass(ArgumentError, ValueError)
 
 
 def test_operator_from_a_scene_mesh():

@@ -18,13 +18,13 @@ from hypothesis import strategies as st
 from scipy.spatial import ConvexHull, QhullError
 from scipy.spatial.transform import Rotation
 
+from nishita_jax.errors import ArgumentError, SceneError
 from nishita_jax._tolerance import TOL
 from nishita_jax.geometry import GeometryError, box_polyhedron, hull_polyhedron, points_inside, polygon_area
 from nishita_jax.mesh import (
     MAX_NODES,
     TARGET_CELLS,
     Mesh,
-    MeshError,
     build_mesh,
     default_width,
     face_offsets,
@@ -670,25 +670,25 @@ def test_mesh_face_of_and_reflectance():
     assert rho.shape == (mesh.n,)
     np.testing.assert_array_equal(rho, [MATERIALS[mesh.material_names[m]] for m in mesh.material])
     assert mesh.material_names == tuple(sorted(MATERIALS))
-    with pytest.raises(MeshError, match="desk"):
+    with pytest.raises(ArgumentError, match="desk"):
         mesh.reflectance({k: v for k, v in MATERIALS.items() if k != "desk"})
-    with pytest.raises(MeshError):
+    with pytest.raises(ArgumentError):
         mesh_face_of(mesh, np.array([off[-1]]))
 
 
 def test_bad_input_is_refused():
     scene = Scene(materials=MATERIALS, room=box_room([0, 0, 0], [4, 3, 2.5]))
     for w in (0.0, -1.0, float("nan"), float("inf")):
-        with pytest.raises(MeshError, match="width"):
+        with pytest.raises(SceneError, match="width"):
             build_mesh(scene, width=w)
-    with pytest.raises(MeshError, match=str(MAX_NODES)):
+    with pytest.raises(SceneError, match=str(MAX_NODES)):
         build_mesh(scene, width=1e-4)
     mesh = build_mesh(scene, width=0.5)
-    with pytest.raises(MeshError):
+    with pytest.raises(ArgumentError):
         interpolation_weights(mesh, np.array([len(mesh.faces)]), np.zeros((1, 3)))
-    with pytest.raises(MeshError):
+    with pytest.raises(ArgumentError):
         interpolation_weights(mesh, np.array([0]), np.array([[np.nan, 0, 0]]))
-    with pytest.raises(MeshError, match="patch"):
+    with pytest.raises(SceneError, match="patch"):
         build_mesh(Scene(materials=MATERIALS, room=scene.room, patches=(Patch(np.array([[1, 1, 1], [2, 1, 1], [2, 2, 1.0]]), "glass"),)))
     empty = build_mesh(Scene(materials=MATERIALS, room=box_room([0, 0, 0], [1, 1, 1], xm="black", xp="black", ym="black", yp="black", zm="black", zp="black")))
     assert empty.n == 0 and empty.faces == () and empty.cell_polygons.shape[0] == 0

@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from nishita_jax.errors import ArgumentError, UsageError
 from nishita_jax import pictures as P
 from nishita_jax.render import Picture
 
@@ -98,9 +99,9 @@ def test_tonemap_is_exposure_invariant_and_monotone(factor, seed):
 
 def test_tonemap_edge_cases():
     assert np.all(P.tonemap(np.zeros((3, 4))) == 0.0)
-    with pytest.raises(P.PictureError, match="NaN"):
+    with pytest.raises(ArgumentError, match="NaN"):
         P.tonemap(np.array([[1.0, np.nan]]))
-    with pytest.raises(P.PictureError, match="non-negative"):
+    with pytest.raises(ArgumentError, match="non-negative"):
         P.tonemap(np.array([[1.0, -1.0]]))
 
 
@@ -158,7 +159,7 @@ def test_scale_levels_and_auto_scale():
     "kwargs, match", [(dict(vmin=5.0, vmax=5.0), "vmin < vmax"), (dict(vmin=0.0, vmax=10.0, log=True), "vmin > 0"), (dict(vmin=0.0, vmax=np.inf), "finite")]
 )
 def test_false_colour_refuses_bad_scales(kwargs, match):
-    with pytest.raises(P.PictureError, match=match):
+    with pytest.raises(ArgumentError, match=match):
         P.false_colour(np.ones((2, 2)), **kwargs)
 
 
@@ -208,7 +209,7 @@ def test_panels_share_one_scale():
     auto = P.panels(total, direct, free, indirect)
     vmin, vmax = P.auto_scale([total, direct, free, indirect], log=True)
     np.testing.assert_allclose(auto[h - 1, w - 1], P.false_colour(np.array([[333.0]]), vmin=vmin, vmax=vmax, log=True, legend=False)[0, 0])
-    with pytest.raises(P.PictureError, match="one shape"):
+    with pytest.raises(ArgumentError, match="one shape"):
         P.panels(total, direct, free, indirect[:-1])
 
 
@@ -257,16 +258,16 @@ def test_another_view_is_composed_on_write(tmp_path):
     data = oiio.ImageBuf(str(tmp_path / "p.png")).get_pixels(oiio.UINT8)
     expected, _ = P.compose(pic, "panels")
     np.testing.assert_array_equal(data, np.round(expected * 255))
-    with pytest.raises(P.PictureError, match="unshadowed"):
+    with pytest.raises(ArgumentError, match="unshadowed"):
         P.write_image(tmp_path / "q.png", make_picture("luminance", unshadowed=False), view="panels")
     assert sorted(os.listdir(tmp_path)) == ["p.png"]
 
 
 def test_unknown_extension_and_failures_leave_nothing(tmp_path, monkeypatch):
     pic = make_picture()
-    with pytest.raises(P.PictureError, match="unknown image extension '.bmpx'"):
+    with pytest.raises(UsageError, match="unknown image extension '.bmpx'"):
         P.write_image(tmp_path / "nowhere" / "x.bmpx", pic)
-    with pytest.raises(P.PictureError, match="cannot write"):
+    with pytest.raises(OSError, match="cannot write"):
         P.write_image(tmp_path / "nowhere" / "x.png", pic)
     (tmp_path / "old.png").write_bytes(b"previous")
 

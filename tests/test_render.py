@@ -18,6 +18,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from nishita_jax.errors import ArgumentError
 from nishita_jax import render as R
 from nishita_jax.geometry import box_polyhedron
 from nishita_jax.scene import Camera, Patch, PointLight, Scene, Surface
@@ -245,7 +246,7 @@ def test_camera_samples_are_a_subgrid_centred_on_the_pixel(samples):
 )
 def test_bad_cameras_are_refused(kwargs, match):
     base = dict(eye=np.zeros(3), target=np.array([1.0, 0, 0]), up=np.array([0, 0, 1.0]), fov=60.0, width=4, height=3)
-    with pytest.raises(R.RenderError, match=match):
+    with pytest.raises(ArgumentError, match=match):
         R.camera_rays(Camera(**{**base, **kwargs}), 1)
     with pytest.raises(ValueError, match="samples"):
         R.camera_rays(Camera(**base), 0)
@@ -534,16 +535,16 @@ def test_render_scales_as_inverse_square():
 def test_render_refuses_bad_input():
     scene = wall_scene()
     fake = make_fake_direct()
-    with pytest.raises(R.RenderError, match="view"):
+    with pytest.raises(ArgumentError, match="view"):
         R.render(scene, None, None, direct_fn=fake, view="xray")
-    with pytest.raises(R.RenderError, match="indirect_unshadowed"):
+    with pytest.raises(ArgumentError, match="indirect_unshadowed"):
         R.render(scene, None, None, direct_fn=fake, view="panels")
-    with pytest.raises(R.RenderError, match="camera"):
+    with pytest.raises(ArgumentError, match="camera"):
         R.render(dataclasses.replace(scene, camera=None), None, None, direct_fn=fake)
     mesh = GridMesh(WALL_FACE, np.array([4.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), 0.5, 0.5, 8, 6)
-    with pytest.raises(R.RenderError, match="one per mesh point"):
+    with pytest.raises(ArgumentError, match="one per mesh point"):
         R.render(scene, mesh, np.ones(3), direct_fn=fake, lookup=grid_lookup())
-    with pytest.raises(R.RenderError, match="one per mesh point"):
+    with pytest.raises(ArgumentError, match="one per mesh point"):
         R.render(scene, mesh, np.full(mesh.n, np.nan), direct_fn=fake, lookup=grid_lookup())
 
 

@@ -29,13 +29,13 @@ from scipy.spatial.transform import Rotation
 from shapely.geometry import MultiPoint, Polygon
 from shapely.ops import unary_union
 
+from nishita_jax.errors import ArgumentError
 from nishita_jax._tolerance import TOL
 from nishita_jax.direct import illuminance
 from nishita_jax.geometry import box_polyhedron, hull_polyhedron
 from nishita_jax.scene import AreaLight, IESPointLight, LinearLight, PointLight, PolyhedronLight
 from nishita_jax.shadows import (
     DirectResult,
-    ShadowError,
     classify_points,
     direct_illuminance,
     shadow_volumes,
@@ -619,27 +619,27 @@ def test_bad_arguments():
     nrm = np.tile(UP, (3, 1))
     lamp = [AreaLight(LAMP, 1.0)]
     desk = [box_polyhedron(*DESK)]
-    with pytest.raises(ShadowError, match="owner"):
+    with pytest.raises(ArgumentError, match="owner"):
         direct_illuminance(pts, nrm, lamp, desk, owner=np.array([0, 1, -1]), length_scale=1.0)
-    with pytest.raises(ShadowError, match="owner"):
+    with pytest.raises(ArgumentError, match="owner"):
         direct_illuminance(pts, nrm, lamp, desk, owner=np.zeros(2, dtype=int), length_scale=1.0)
-    with pytest.raises(ShadowError, match="owner"):
+    with pytest.raises(ArgumentError, match="owner"):
         direct_illuminance(pts, nrm, lamp, desk, owner=np.zeros(3), length_scale=1.0)
-    with pytest.raises(ShadowError, match="length_scale"):
+    with pytest.raises(ArgumentError, match="length_scale"):
         direct_illuminance(pts, nrm, lamp, desk, length_scale=0.0)
-    with pytest.raises(ShadowError, match="length_scale"):
+    with pytest.raises(ArgumentError, match="length_scale"):
         direct_illuminance(pts, nrm, lamp, desk, length_scale=float("nan"))
-    with pytest.raises(ShadowError, match="normals"):
+    with pytest.raises(ArgumentError, match="normals"):
         direct_illuminance(pts, nrm[:2], lamp, desk, length_scale=1.0)
-    with pytest.raises(ShadowError, match="zero length"):
+    with pytest.raises(ArgumentError, match="zero length"):
         direct_illuminance(pts, np.zeros((3, 3)), lamp, desk, length_scale=1.0)
-    with pytest.raises(ShadowError, match="finite"):
+    with pytest.raises(ArgumentError, match="finite"):
         direct_illuminance(np.full((3, 3), np.nan), nrm, lamp, desk, length_scale=1.0)
-    with pytest.raises(ShadowError, match="light 0"):
+    with pytest.raises(ArgumentError, match="light 0"):
         direct_illuminance(pts, nrm, ["lamp"], desk, length_scale=1.0)
-    with pytest.raises(ShadowError, match="occluder 0"):
+    with pytest.raises(ArgumentError, match="occluder 0"):
         direct_illuminance(pts, nrm, lamp, [DESK], length_scale=1.0)
-    assert issubclass(ShadowError, ValueError)
+    assert issubclass(ArgumentError, ValueError)
 
 
 def _sampled_seen(pts, planes, rng):

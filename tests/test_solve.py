@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from helpers import FormfactorVisibility, formfactor_box_room, formfactor_furnished_room
 
+from nishita_jax.errors import ArgumentError
 from nishita_jax import solve as solve_mod
 from nishita_jax.formfactor import DenseFormFactors, FormFactorStats, make_operator, near_field
 from nishita_jax.solve import (
@@ -14,7 +15,6 @@ from nishita_jax.solve import (
     InterreflectionSolution,
     LinearSolve,
     Series,
-    SolveError,
     result_name,
     solve_interreflection,
 )
@@ -165,7 +165,7 @@ def test_per_bounce_flag(room):
     assert np.all(pb[k:] == 0) and np.all(pb[:k].max(1) > 0)
     np.testing.assert_allclose(pb.sum(0), np.asarray(sol.indirect), rtol=1e-12)
     assert solve_interreflection(dense, rho, e0, method=Series(bounces=3)).per_bounce is None
-    with pytest.raises(SolveError, match="only for Series"):
+    with pytest.raises(ArgumentError, match="only for Series"):
         solve_interreflection(dense, rho, e0, method=LinearSolve(), return_bounces=True)
 
 
@@ -255,18 +255,18 @@ def test_float32_against_float64_on_a_2000_point_room():
 
 
 def test_option_checks():
-    with pytest.raises(SolveError, match="bounces"):
+    with pytest.raises(ArgumentError, match="bounces"):
         Series(bounces=-1)
-    with pytest.raises(SolveError, match="max_bounces"):
+    with pytest.raises(ArgumentError, match="max_bounces"):
         Series(max_bounces=0)
-    with pytest.raises(SolveError, match="rtol"):
+    with pytest.raises(ArgumentError, match="rtol"):
         Series(rtol=0.0)
-    with pytest.raises(SolveError, match="rtol"):
+    with pytest.raises(ArgumentError, match="rtol"):
         LinearSolve(rtol=2.0)
     op = _op_from_matrix(np.zeros((4, 4)))
-    with pytest.raises(SolveError, match="rho must have shape"):
+    with pytest.raises(ArgumentError, match="rho must have shape"):
         solve_interreflection(op, np.zeros(3), np.zeros(4))
-    with pytest.raises(SolveError, match="method"):
+    with pytest.raises(ArgumentError, match="method"):
         solve_interreflection(op, np.zeros(4), np.zeros(4), method="series")
-    assert issubclass(SolveError, ValueError)
+    assert issubclass(ArgumentError, ValueError)
     assert RESULTS[RESULTS.successful] == ""

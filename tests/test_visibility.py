@@ -15,13 +15,13 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from nishita_jax.errors import ArgumentError
 from nishita_jax import visibility as vis
 from nishita_jax._tolerance import TOL
 from nishita_jax.geometry import box_polyhedron, hull_polyhedron
 from nishita_jax.visibility import (
     Occluders,
     PackedVisibility,
-    VisibilityError,
     segments_visible,
     visibility_matrix,
     visibility_to_points,
@@ -217,7 +217,7 @@ def test_packed_round_trip_and_tiles(n, tile, rng):
     i, j = np.nonzero(~d)
     assert np.all(((v.bits[i, j >> 3] >> (j & 7)) & 1) == 0)
     assert v.nbytes == n * ((n + 7) // 8)
-    with pytest.raises(VisibilityError):
+    with pytest.raises(ArgumentError):
         v.rows(2, n + 1)
 
 
@@ -406,21 +406,21 @@ def test_short_and_degenerate_segments(use_embree):
 def test_bad_input_is_refused(rng):
     occ = Occluders([DESK])
     p = rng.random((5, 3))
-    with pytest.raises(VisibilityError, match="shape"):
+    with pytest.raises(ArgumentError, match="shape"):
         segments_visible(occ, p[:, :2], p, length_scale=1.0)
-    with pytest.raises(VisibilityError, match="rows"):
+    with pytest.raises(ArgumentError, match="rows"):
         segments_visible(occ, p, p[:4], length_scale=1.0)
-    with pytest.raises(VisibilityError, match="NaN"):
+    with pytest.raises(ArgumentError, match="NaN"):
         segments_visible(occ, np.where(p > 0.5, np.nan, p), p, length_scale=1.0)
-    with pytest.raises(VisibilityError, match="length_scale"):
+    with pytest.raises(ArgumentError, match="length_scale"):
         visibility_matrix(occ, p, p, length_scale=0.0)
-    with pytest.raises(VisibilityError, match="zero-length"):
+    with pytest.raises(ArgumentError, match="zero-length"):
         visibility_matrix(occ, p, np.zeros((5, 3)), length_scale=1.0)
-    with pytest.raises(VisibilityError, match="tile"):
+    with pytest.raises(ArgumentError, match="tile"):
         visibility_matrix(occ, p, p, length_scale=1.0, tile=0)
-    with pytest.raises(VisibilityError, match="ConvexPolyhedron"):
+    with pytest.raises(ArgumentError, match="ConvexPolyhedron"):
         Occluders([np.zeros((4, 3))])
-    assert issubclass(VisibilityError, ValueError)
+    assert issubclass(ArgumentError, ValueError)
 
 
 def test_numpy_fallback_when_embreex_is_missing(monkeypatch, rng):
@@ -439,7 +439,7 @@ def test_numpy_fallback_when_embreex_is_missing(monkeypatch, rng):
     v = mod.visibility_matrix(occ, p, nrm, length_scale=L)
     assert v.backend == "numpy" and v.pairs_exact == v.pairs_tested
     assert np.array_equal(v.dense(), ref_matrix(solids, p, nrm, L))
-    with pytest.raises(mod.VisibilityError, match="embreex"):
+    with pytest.raises(ArgumentError, match="embreex"):
         mod.Occluders(solids, use_embree=True)
 
 

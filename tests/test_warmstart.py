@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 
 from helpers import fit_room_toml
+from nishita_jax.errors import ArgumentError
 from nishita_jax import pipeline
 from nishita_jax.formfactor import make_operator
 from nishita_jax.scenefile import loads_scene
 from nishita_jax.visibility import PackedVisibility
 from nishita_jax.solve import LinearSolve, Series, solve_interreflection
-from nishita_jax.warmstart import WarmStartError, basis_guess, reflectance_basis
+from nishita_jax.warmstart import basis_guess, reflectance_basis
 
 GRID = '[[grid]]\nname = "workplane"\norigin = [0.5, 0.5, 0.8]\nu = [3, 0, 0]\nv = [0, 2, 0]\nnu = 4\nnv = 3\n'
 
@@ -127,5 +128,5 @@ def test_series_guess_is_checked_and_does_not_move_the_sum(cold):
 def test_tiled_form_factors_are_refused(cold):
     m = cold.mesh
     tiled = make_operator(m, PackedVisibility.all_ones(m.n), kind="tiled")
-    with pytest.raises(WarmStartError, match="dense"):
+    with pytest.raises(ArgumentError, match="dense"):
         reflectance_basis(tiled, cold.arrays.point_material, cold.arrays.direct_mesh, jnp.asarray(cold.reflectance_vector()))

@@ -125,9 +125,9 @@ import argparse
 import datetime
 import os
 import sys
+
 from .errors import (
     BLACK,
-    BenchError,
     median_reference,
     relative_errors,
     setting_for_error,
@@ -168,7 +168,6 @@ from .output import write_outputs
 __all__ = [
     "BLACK",
     "Bench",
-    "BenchError",
     "EDGE_SENSORS",
     "Row",
     "absorbed_flux",

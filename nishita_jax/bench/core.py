@@ -9,8 +9,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ..errors import InternalError
 from .._types import NDArray
-from .errors import BenchError, _max, _rms, relative_errors
+from .errors import _max, _rms, relative_errors
 from .scenes import scene_toml
 from .measure import _spawn, peers_available
 
@@ -111,7 +112,7 @@ def _nishita_rows(bench: Bench, problem: str, path: str, npoints: int, widths: S
             methods = list(default_methods) if w is None else ["auto"]
             try:
                 res = _spawn("nishita", {"scene": path, "width": w, "methods": methods, "warm": warm}, x64=x64)
-            except BenchError as exc:
+            except InternalError as exc:
                 bench.say(f"  nishita-jax {problem} w={w}: {exc}")
                 continue
             for r in res["rows"]:

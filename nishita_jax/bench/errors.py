@@ -7,6 +7,7 @@ from typing import Iterable
 
 import numpy as np
 
+from ..errors import ArgumentError
 from .._types import Float, NDArray
 
 
@@ -16,12 +17,6 @@ _MITSUBA_Y = (0.2126, 0.7152, 0.0722)
 _LLVM = "/usr/lib/x86_64-linux-gnu/libLLVM-19.so"
 #: the material `peer_compatible` puts behind a source lying on a face
 BLACK = "behind-source"
-
-
-class BenchError(ValueError):
-    """A benchmark that cannot run as asked (a missing peer, a failed worker, a bad option)."""
-
-
 
 
 # ----------------------------------------------------------------------------- errors and references
@@ -54,7 +49,7 @@ def sphere_reference(scene) -> tuple[Float[NDArray, " T"], str]:
 
     rhos = {scene.materials[m] for m in scene.room.face_materials}
     if len(rhos) != 1 or scene.solids or not all(isinstance(l, PointLight) for l in scene.lights):
-        raise BenchError("sphere_reference: needs one reflectance, no solids and point sources only")
+        raise ArgumentError("sphere_reference: needs one reflectance, no solids and point sources only")
     rho = rhos.pop()
     _, p, n = sensor_targets(scene)
     direct = np.zeros(len(p))
@@ -124,7 +119,7 @@ def setting_for_error(ladder: Iterable[tuple[float, float]], error: float) -> tu
     """
     pts = sorted((float(s), float(e)) for s, e in ladder if e is not None)
     if not pts:
-        raise BenchError("setting_for_error: an empty ladder")
+        raise ArgumentError("setting_for_error: an empty ladder")
     reach = [(s, e) for s, e in pts if e <= error]
     if reach:
         hi = min(reach)[0]

@@ -14,9 +14,10 @@ from typing import Callable
 
 import numpy as np
 
+from ..errors import InternalError
 from ..pipeline import evaluate, prepare
 from ..scenefile import load_scene
-from .errors import BenchError, _LLVM, _MITSUBA_Y, _RADIANCE_Y
+from .errors import _LLVM, _MITSUBA_Y, _RADIANCE_Y
 from .scenes import _with_width
 
 
@@ -119,7 +120,7 @@ def _worker_radiance_rays(req: dict, t_start: float) -> dict:
                                   capture_output=True, text=True)
         times.append(time.perf_counter() - t0)
         if proc.returncode != 0:
-            raise BenchError(f"rtrace failed: {proc.stderr[-1000:]}")
+            raise InternalError(f"rtrace failed: {proc.stderr[-1000:]}")
         rgb = np.array([[float(x) for x in line.split()[:3]] for line in proc.stdout.splitlines() if line.strip()])
         lum = 179.0 * rgb @ np.array(_RADIANCE_Y) if lum is None else lum
     return {"lux": np.asarray(lum).tolist(), "times": times,
@@ -234,9 +235,9 @@ def _spawn(kind: str, req: dict, *, x64: bool = True, timeout: float = 1800.0, e
         try:
             proc = subprocess.run([sys.executable, "-c", code], env=full_env, capture_output=True, text=True, timeout=timeout)
         except subprocess.TimeoutExpired:
-            raise BenchError(f"{kind} worker ran past {timeout:.0f} s") from None
+            raise InternalError(f"{kind} worker ran past {timeout:.0f} s") from None
         if proc.returncode != 0 or not os.path.exists(rs):
-            raise BenchError(f"{kind} worker failed (exit {proc.returncode}): {proc.stderr.strip()[-1500:]}")
+            raise InternalError(f"{kind} worker failed (exit {proc.returncode}): {proc.stderr.strip()[-1500:]}")
         with open(rs) as fh:
             return json.load(fh)
 

@@ -9,9 +9,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ..errors import ArgumentError
 from .._types import Float, NDArray
 from ..scenefile import load_scene, scene_from_dict, scene_to_dict
-from .errors import BLACK, BenchError
+from .errors import BLACK
 
 
 def _example(name: str):
@@ -243,7 +244,7 @@ def _toml_value(x: Any) -> str:
         return str(int(x))
     if isinstance(x, (float, np.floating)):
         if not math.isfinite(float(x)):
-            raise BenchError("a non-finite number cannot be written to a scene file")
+            raise ArgumentError("a non-finite number cannot be written to a scene file")
         return repr(float(x))
     if isinstance(x, str):
         return json.dumps(x)
@@ -251,7 +252,7 @@ def _toml_value(x: Any) -> str:
         return "[" + ", ".join(_toml_value(v) for v in x) + "]"
     if isinstance(x, dict):
         return "{ " + ", ".join(f"{json.dumps(str(k))} = {_toml_value(v)}" for k, v in x.items()) + " }"
-    raise BenchError(f"cannot write a {type(x).__name__} to a scene file")
+    raise ArgumentError(f"cannot write a {type(x).__name__} to a scene file")
 
 
 def scene_toml(scene) -> str:

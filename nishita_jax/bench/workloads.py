@@ -15,8 +15,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ..errors import InternalError
 from .._types import NDArray
-from .errors import BenchError, _max, _rms, median_reference, relative_errors, setting_for_error, time_at_error
+from .errors import _max, _rms, median_reference, relative_errors, setting_for_error, time_at_error
 from .scenes import _behind_sources, _example, _inside_solids, peer_compatible, points_scene, surface_grid_scene
 from .measure import _llvm_env, _load, _mitsuba_image_variant, _spawn
 from .core import Bench, Row, _finest, _fmt, _mitsuba_rows, _nishita_rows, _radiance_rows, _score, _write_scene
@@ -61,7 +62,7 @@ def suite_w1(bench: Bench) -> None:
                               env={**os.environ, "NISHITA_JAX_CACHE": cache, "NISHITA_JAX_X64": "1"}, capture_output=True, text=True)
         seconds = time.perf_counter() - t0
         if proc.returncode != 0:
-            raise BenchError(f"nishita-jax solve failed: {proc.stderr[-1500:]}")
+            raise InternalError(f"nishita-jax solve failed: {proc.stderr[-1500:]}")
         with open(out_json) as fh:
             return seconds, json.load(fh)
 
