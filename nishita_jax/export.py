@@ -117,6 +117,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from ._tolerance import TOL
 from ._types import Float, NDArray
 from .errors import ArgumentError, ExportError, InternalError, PeerMissingError, UsageError
 from .geometry import plane_basis, polygon_normal
@@ -261,7 +262,7 @@ def _split(vertices: NDArray, n: int) -> list[NDArray]:
     """
     v = np.asarray(vertices, dtype=np.float64)
     scale = float(np.max(np.linalg.norm(v - v[0], axis=1)))
-    if n <= 1 or len(v) != 4 or np.linalg.norm(v[0] + v[2] - v[1] - v[3]) > 1e-9 * scale:
+    if n <= 1 or len(v) != 4 or np.linalg.norm(v[0] + v[2] - v[1] - v[3]) > TOL.parallelogram * scale:
         return [v]
     e1, e2 = v[1] - v[0], v[3] - v[0]
     t = np.arange(n + 1) / n

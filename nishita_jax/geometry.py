@@ -36,8 +36,11 @@ __all__ = [
     "polygon_area",
     "polygon_plane_deviation",
     "polygon_is_convex",
+    "convex_polygon_problem",
     "clip_polygon",
     "points_inside",
+    "ray_polyhedron_hits",
+    "in_convex_polygon",
     "segments_blocked",
     "plane_basis",
 ]
@@ -301,6 +304,39 @@ def polygon_is_convex(vertices: Float[NDArray, "m 3"], rel_tol: float = 1e-9) ->
     return bool(np.all(turns > -rel_tol * scale))
 
 
+def convex_polygon_problem(vertices: Float[NDArray, "m 3"]) -> str | None:
+    """What keeps `vertices` (m, 3) from being a planar convex polygon with an area, in words; None if nothing.
+
+    The one test of the package for a polygon given by the user (a patch, an
+    area source): the scene reader puts the table and key before the words,
+    a light built in Python its class and field.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    if len(vertices) < 3:
+        return f"a polygon needs at least 3 vertices (got {len(vertices)})"
+    size = float(np.max(np.linalg.norm(vertices - vertices.mean(axis=0), axis=1)))
+    try:
+        polygon_normal(vertices)
+    except GeometryError:
+        return "polygon has no area (its vertices are collinear or coincide)"
+    if polygon_area(vertices) <= (1e-9 * size) ** 2:
+        return "polygon has no area (its vertices are collinear or coincide)"
+    dev = polygon_plane_deviation(vertices)
+    if dev > TOL.planar * 2 * size:
+        return f"polygon is not planar ({_length(dev)} off its plane)"
+    if not polygon_is_convex(vertices):
+        return "polygon is not convex (or has repeated vertices); split it into convex pieces"
+    return None
+
+
+def _length(x: float) -> str:
+    if x >= 1.0:
+        return f"{x:.3g} m"
+    if x >= 1e-3:
+        return f"{x * 1e3:.3g} mm"
+    return f"{x * 1e6:.3g} µm"
+
+
 def clip_polygon(polygon: Float[NDArray, "m 3"], plane: Float[NDArray, " 4"]) -> Float[NDArray, "k 3"] | None:
     """The part of a convex polygon with F(plane, x) <= 0 (Sutherland-Hodgman), or None."""
     p = np.asarray(polygon, dtype=np.float64)
@@ -326,6 +362,49 @@ def points_inside(
 ) -> NDArray:
     """(N,) bool: F(S, P) < -margin for every face plane (strictly inside by `margin`)."""
     return np.all(points @ planes[:, :3].T + planes[:, 3] < -margin, axis=1)
+
+
+def ray_polyhedron_hits(
+    planes: Float[NDArray, "F 4"],
+    origins: Float[NDArray, "N 3"],
+    directions: Float[NDArray, "N 3"],
+    *,
+    from_inside: bool,
+) -> tuple[Float[NDArray, " N"], Int[NDArray, " N"]]:
+    """Cyrus-Beck against one convex polyhedron: (t, face) of the face each ray ``o + t d`` sees.
+
+    Seen from outside, a ray sees the face where it enters the polyhedron;
+    from inside (``from_inside``, the room), the face where it leaves it.
+    t = inf where the ray misses (t may be negative: the caller decides what
+    lies ahead).
+    """
+    normals = planes[:, :3]
+    side = origins @ normals.T + planes[:, 3]  # (k, F): F(S, o), > 0 outside
+    den = directions @ normals.T
+    # double where: never divide by an exact zero
+    t = -side / np.where(den != 0.0, den, 1.0)
+    t_enter = np.where(den < 0.0, t, -np.inf)
+    t_leave = np.where(den > 0.0, t, np.inf)
+    f_in, f_out = np.argmax(t_enter, axis=1), np.argmin(t_leave, axis=1)
+    rows = np.arange(len(origins))
+    t_in, t_out = t_enter[rows, f_in], t_leave[rows, f_out]
+    # parallel to a plane and outside it: the ray never enters the polyhedron
+    never = np.any((den == 0.0) & (side > 0.0), axis=1)
+    ok = (t_in < t_out) & ~never
+    if from_inside:
+        return np.where(ok, t_out, np.inf), f_out
+    return np.where(ok, t_in, np.inf), f_in
+
+
+def in_convex_polygon(points: Float[NDArray, "N 3"], polygon: Float[NDArray, "m 3"], tol: float) -> NDArray:
+    """(N,) bool: points (in the polygon's plane) inside the closed convex polygon, within tol (m)."""
+    n = polygon_normal(polygon)
+    a = polygon
+    e = np.roll(polygon, -1, axis=0) - a
+    length = np.linalg.norm(e, axis=1)
+    # signed distance to each edge line, positive inside for CCW about n
+    dist = np.einsum("kj,nkj->nk", np.cross(n, e) / length[:, None], points[:, None, :] - a[None, :, :])
+    return np.all(dist >= -tol, axis=1)
 
 
 def segments_blocked(

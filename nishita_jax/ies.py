@@ -4,8 +4,8 @@ A luminaire measured on a goniometer is a table of intensities I(gamma, phi)
 in candela: gamma the vertical angle from the luminaire's aim (nadir for a
 downlight), phi the horizontal angle about the aim.  The paper's point
 sources (§2, "point sources ... with distribution characteristics") are such
-tables; `nishita_jax.direct.point_illuminance` turns them into E = I cos(theta)
-/ r^2.
+tables; `IESPointLight` (`nishita_jax.lights`) turns them into E = I cos(theta)
+/ r^2 with `nishita_jax.direct.point_illuminance`.
 
 Files: LM-63-1986 (no header line), LM-63-1991 (``IESNA91``), LM-63-1995 and
 LM-63-2002 (``IESNA:LM-63-...``).  After the label / keyword lines comes
@@ -42,6 +42,7 @@ import os
 
 import numpy as np
 
+from ._tolerance import TOL
 from ._types import Float, NDArray
 from .errors import IESError
 
@@ -52,6 +53,7 @@ __all__ = [
     "load_ies",
     "ies_angles",
     "ies_candela_toward",
+    "c0_across_aim",
 ]
 
 
@@ -190,75 +192,91 @@ def _check_table(v: NDArray, h: NDArray, t: NDArray) -> None:
         raise IESError("candela values must not be negative")
 
 
-def parse_ies(text: str, source: str = "<string>") -> Photometry:
-    """Read the text of an IES LM-63 file (1986, 1991, 1995 or 2002)."""
-    lines = text.splitlines()
-    if not lines:
-        raise IESError(f"{source}: the file is empty")
+def _label(lines: list[str]) -> tuple[str, int]:
+    """(version, index of the first line after the label) from the first line."""
     first = lines[0].strip().lstrip("\ufeff")
     if first.upper().startswith("IESNA"):
         version = "LM-63-1991" if first.upper().startswith("IESNA91") else first.split(":", 1)[-1].strip() or first
-        start = 1
-    else:
-        version, start = "LM-63-1986", 0
+        return version, 1
+    return "LM-63-1986", 0
+
+
+def _keywords(lines: list[str], start: int, source: str) -> tuple[tuple[tuple[str, str], ...], int]:
+    """The ``[KEYWORD] value`` lines (``[MORE]`` continues the last) and the index of the TILT line."""
     keywords: list[tuple[str, str]] = []
-    tilt_line = None
     for k in range(start, len(lines)):
         line = lines[k].strip()
         if line.upper().startswith("TILT"):
-            tilt_line = k
-            break
+            return tuple(keywords), k
         if line.startswith("[") and "]" in line:
             key, value = line[1:].split("]", 1)
             if key.strip().upper() == "MORE" and keywords:
                 keywords[-1] = (keywords[-1][0], keywords[-1][1] + "\n" + value.strip())
             else:
                 keywords.append((key.strip().upper(), value.strip()))
-    if tilt_line is None:
-        raise IESError(f"{source}: no TILT= line")
-    tilt = lines[tilt_line].split("=", 1)[-1].strip() if "=" in lines[tilt_line] else ""
-    where = f"{source}, line {tilt_line + 1}"
+    raise IESError(f"{source}: no TILT= line")
+
+
+def _check_tilt(line: str, where: str) -> None:
+    tilt = line.split("=", 1)[-1].strip() if "=" in line else ""
     if tilt.upper() == "INCLUDE":
         raise IESError(f"{where}: TILT=INCLUDE (lamp-tilt data) is not supported; only TILT=NONE")
     if tilt.upper() != "NONE":
-        raise IESError(f"{where}: unknown tilt {lines[tilt_line].strip()!r}; only TILT=NONE is supported")
+        raise IESError(f"{where}: unknown tilt {line.strip()!r}; only TILT=NONE is supported")
 
-    tokens: list[tuple[str, int]] = []
-    for k in range(tilt_line + 1, len(lines)):
-        tokens += [(tok, k + 1) for tok in lines[k].replace(",", " ").split()]
-    pos = 0
 
-    def take(count: int, what: str) -> list[float]:
-        nonlocal pos
-        if pos + count > len(tokens):
-            last = tokens[-1][1] if tokens else tilt_line + 1
-            raise IESError(f"{source}, line {last}: the file ends before the {what}")
+class _Numbers:
+    """The numbers after the TILT line, read in order; each error names its line."""
+
+    def __init__(self, lines: list[str], after: int, source: str):
+        self.tokens = [(tok, k + 1) for k in range(after + 1, len(lines)) for tok in lines[k].replace(",", " ").split()]
+        self.after = after
+        self.source = source
+        self.pos = 0
+
+    def line(self, index: int) -> int:
+        """The line number of token `index`."""
+        return self.tokens[index][1]
+
+    def take(self, count: int, what: str) -> list[float]:
+        if self.pos + count > len(self.tokens):
+            last = self.tokens[-1][1] if self.tokens else self.after + 1
+            raise IESError(f"{self.source}, line {last}: the file ends before the {what}")
         out = []
-        for tok, line_no in tokens[pos : pos + count]:
+        for tok, line_no in self.tokens[self.pos : self.pos + count]:
             try:
                 out.append(float(tok))
             except ValueError:
-                raise IESError(f"{source}, line {line_no}: {tok!r} is not a number ({what})") from None
-        pos += count
+                raise IESError(f"{self.source}, line {line_no}: {tok!r} is not a number ({what})") from None
+        self.pos += count
         return out
 
-    head = take(10, "lamp and luminaire data")
-    lamps, lumens, multiplier, nv, nh, ptype, units, width, length, height = head
-    line_of_head = tokens[3][1]
+    def check_end(self) -> None:
+        if self.pos != len(self.tokens):
+            raise IESError(f"{self.source}, line {self.tokens[self.pos][1]}: unexpected data after the candela table")
+
+
+def parse_ies(text: str, source: str = "<string>") -> Photometry:
+    """Read the text of an IES LM-63 file (1986, 1991, 1995 or 2002)."""
+    lines = text.splitlines()
+    if not lines:
+        raise IESError(f"{source}: the file is empty")
+    version, start = _label(lines)
+    keywords, tilt_line = _keywords(lines, start, source)
+    _check_tilt(lines[tilt_line], f"{source}, line {tilt_line + 1}")
+    numbers = _Numbers(lines, tilt_line, source)
+    lamps, lumens, multiplier, nv, nh, ptype, units, width, length, height = numbers.take(10, "lamp and luminaire data")
     if nv != int(nv) or nh != int(nh) or nv < 1 or nh < 1:
-        raise IESError(f"{source}, line {line_of_head}: the numbers of angles must be positive integers")
+        raise IESError(f"{source}, line {numbers.line(3)}: the numbers of angles must be positive integers")
     if ptype != 1:
         kind = {2: "B", 3: "A"}.get(int(ptype), str(ptype))
-        raise IESError(
-            f"{source}, line {tokens[5][1]}: photometric type {kind} is not supported; only type C (1)"
-        )
-    ballast, ballast_lamp, watts = take(3, "ballast factor, ballast-lamp factor and input watts")
+        raise IESError(f"{source}, line {numbers.line(5)}: photometric type {kind} is not supported; only type C (1)")
+    ballast, ballast_lamp, watts = numbers.take(3, "ballast factor, ballast-lamp factor and input watts")
     nv, nh = int(nv), int(nh)
-    vertical = take(nv, f"{nv} vertical angles")
-    horizontal = take(nh, f"{nh} horizontal angles")
-    candela = take(nv * nh, f"{nv * nh} candela values")
-    if pos != len(tokens):
-        raise IESError(f"{source}, line {tokens[pos][1]}: unexpected data after the candela table")
+    vertical = numbers.take(nv, f"{nv} vertical angles")
+    horizontal = numbers.take(nh, f"{nh} horizontal angles")
+    candela = numbers.take(nv * nh, f"{nv * nh} candela values")
+    numbers.check_end()
     try:
         return Photometry(
             vertical_angles=np.array(vertical),
@@ -275,7 +293,7 @@ def parse_ies(text: str, source: str = "<string>") -> Photometry:
             length=length,
             height=height,
             version=version,
-            keywords=tuple(keywords),
+            keywords=keywords,
         )
     except IESError as exc:
         raise IESError(f"{source}: {exc}") from None
@@ -291,18 +309,30 @@ def load_ies(path: str | os.PathLike) -> Photometry:
     return parse_ies(text, source=os.fspath(path))
 
 
+def c0_across_aim(aim: Float[NDArray, " 3"], c0: Float[NDArray, " 3"]) -> Float[NDArray, " 3"] | None:
+    """The part of c0 across the unit vector `aim`, or None where c0 is not finite or is parallel to it.
+
+    Parallel: the part across is no longer than `TOL.c0_parallel` times |c0|.
+    The one test of the package for an IES light's frame (the scene reader
+    and `IESPointLight` ask it too).
+    """
+    c0 = np.asarray(c0, dtype=np.float64)
+    x = c0 - (c0 @ aim) * aim
+    if not (np.all(np.isfinite(c0)) and np.linalg.norm(x) > TOL.c0_parallel * np.linalg.norm(c0)):
+        return None
+    return x
+
+
 def _frame(aim: NDArray, c0: NDArray) -> tuple[NDArray, NDArray, NDArray]:
     aim = np.asarray(aim, dtype=np.float64)
-    c0 = np.asarray(c0, dtype=np.float64)
     la = np.linalg.norm(aim)
     if not (np.all(np.isfinite(aim)) and la > 0.0):
         raise IESError("aim must be a finite non-zero vector")
     a = aim / la
-    x = c0 - (c0 @ a) * a
-    lx = np.linalg.norm(x)
-    if not (np.all(np.isfinite(c0)) and lx > 1e-9 * np.linalg.norm(c0)):
+    x = c0_across_aim(a, c0)
+    if x is None:
         raise IESError("c0 must be a finite vector not parallel to aim")
-    x = x / lx
+    x = x / np.linalg.norm(x)
     return a, x, np.cross(x, a)
 
 

@@ -47,7 +47,7 @@ import numpy as np
 from ._tolerance import TOL
 from ._types import Float, Int, NDArray
 from .errors import ArgumentError
-from .geometry import polygon_normal
+from .geometry import in_convex_polygon, polygon_normal, ray_polyhedron_hits
 from .scene import Camera, Scene, Surface
 
 __all__ = [
@@ -211,26 +211,6 @@ def _miss(n: int) -> Hit:
     )
 
 
-def _slab(planes: NDArray, o: NDArray, d: NDArray, is_room: bool) -> tuple[NDArray, NDArray]:
-    """Cyrus-Beck against one convex polyhedron: (t, face) of the seen face, t = inf where none."""
-    normals = planes[:, :3]
-    side = o @ normals.T + planes[:, 3]  # (k, F): F(S, o), > 0 outside
-    den = d @ normals.T
-    # double where: never divide by an exact zero
-    t = -side / np.where(den != 0.0, den, 1.0)
-    t_enter = np.where(den < 0.0, t, -np.inf)
-    t_leave = np.where(den > 0.0, t, np.inf)
-    f_in, f_out = np.argmax(t_enter, axis=1), np.argmin(t_leave, axis=1)
-    rows = np.arange(len(o))
-    t_in, t_out = t_enter[rows, f_in], t_leave[rows, f_out]
-    # parallel to a plane and outside it: the ray never enters the polyhedron
-    never = np.any((den == 0.0) & (side > 0.0), axis=1)
-    ok = (t_in < t_out) & ~never
-    if is_room:
-        return np.where(ok, t_out, np.inf), f_out
-    return np.where(ok, t_in, np.inf), f_in
-
-
 def _bounding_spheres(surfaces: Sequence[Surface]) -> tuple[NDArray, NDArray]:
     centres = np.array([s.polyhedron.vertices.mean(axis=0) for s in surfaces])
     radii = np.array([np.linalg.norm(s.polyhedron.vertices - c, axis=1).max() for s, c in zip(surfaces, centres)])
@@ -300,7 +280,7 @@ def cast_rays(
             idx = np.flatnonzero(near[s]) if solid[s] else np.arange(len(o))
             if not len(idx):
                 continue
-            th, fh = _slab(surf.polyhedron.planes, o[idx], d[idx], surf.is_room)
+            th, fh = ray_polyhedron_hits(surf.polyhedron.planes, o[idx], d[idx], from_inside=surf.is_room)
             better = (th > t_min) & (th < t_best[idx])
             t_best[idx[better]] = th[better]
             g_best[idx[better]] = offsets[s] + fh[better]
@@ -342,17 +322,6 @@ def _patch_faces(scene: Scene, surfaces: Sequence[Surface], offsets: NDArray) ->
     return out
 
 
-def _inside_polygon(points: NDArray, polygon: NDArray, tol: float) -> NDArray:
-    """(N,) bool: points (in the polygon's plane) inside the closed convex polygon, within tol (m)."""
-    n = polygon_normal(polygon)
-    a = polygon
-    e = np.roll(polygon, -1, axis=0) - a
-    length = np.linalg.norm(e, axis=1)
-    # signed distance to each edge line, positive inside for CCW about n
-    dist = np.einsum("kj,nkj->nk", np.cross(n, e) / length[:, None], points[:, None, :] - a[None, :, :])
-    return np.all(dist >= -tol, axis=1)
-
-
 def face_reflectance(scene: Scene) -> Float[NDArray, " F"]:
     """Reflectance of every global face of ``scene.surfaces`` (patches not included)."""
     rho = []
@@ -371,7 +340,7 @@ def _hit_reflectance(scene: Scene, hit: Hit, face_rho: NDArray, patch_faces: lis
     for patch, gf in zip(scene.patches, patch_faces):
         on = np.flatnonzero(hit.global_face == gf) if gf >= 0 else np.zeros(0, dtype=np.int64)
         if len(on):
-            inside = _inside_polygon(hit.point[on], np.asarray(patch.vertices, dtype=np.float64), tol)
+            inside = in_convex_polygon(hit.point[on], np.asarray(patch.vertices, dtype=np.float64), tol)
             rho[on[inside]] = float(scene.materials[patch.material])
     return rho
 
@@ -444,10 +413,10 @@ def emitted_luminance(
             facing = den < 0.0  # the ray meets the emitting (counter-clockwise) side
             t = np.where(facing, ((v[0] - origins) @ n) / np.where(facing, den, -1.0), np.inf)
             ahead = np.flatnonzero(facing & (t > 0.0) & (t <= nearest))
-            inside = _inside_polygon(origins[ahead] + t[ahead, None] * directions[ahead], v, TOL.on_surface * length_scale)
+            inside = in_convex_polygon(origins[ahead] + t[ahead, None] * directions[ahead], v, TOL.on_surface * length_scale)
             seen, t_seen = ahead[inside], t[ahead[inside]]
         elif isinstance(light, PolyhedronLight):
-            t, _ = _slab(light.polyhedron.planes, origins, directions, False)
+            t, _ = ray_polyhedron_hits(light.polyhedron.planes, origins, directions, from_inside=False)
             seen = np.flatnonzero((t > 0.0) & (t <= nearest))
             t_seen = t[seen]
         else:

@@ -27,11 +27,8 @@ from .geometry import (
     BOX_FACE_KEYS,
     ConvexPolyhedron,
     box_polyhedron,
+    convex_polygon_problem,
     hull_polyhedron,
-    polygon_area,
-    polygon_is_convex,
-    polygon_normal,
-    polygon_plane_deviation,
 )
 from .scene import (
     AreaLight,
@@ -366,28 +363,9 @@ def _read_surface(t: _Table, name: str, materials: Mapping[str, float], base_dir
 
 
 def _check_polygon(t: _Table, key: str, vertices: np.ndarray) -> None:
-    if len(vertices) < 3:
-        raise t.err(key, f"a polygon needs at least 3 vertices (got {len(vertices)})")
-    size = float(np.max(np.linalg.norm(vertices - vertices.mean(axis=0), axis=1)))
-    try:
-        polygon_normal(vertices)
-    except GeometryError:
-        raise t.err(key, "polygon has no area (its vertices are collinear or coincide)") from None
-    if polygon_area(vertices) <= (1e-9 * size) ** 2:
-        raise t.err(key, "polygon has no area (its vertices are collinear or coincide)")
-    dev = polygon_plane_deviation(vertices)
-    if dev > TOL.planar * 2 * size:
-        raise t.err(key, f"polygon is not planar ({_length(dev)} off its plane)")
-    if not polygon_is_convex(vertices):
-        raise t.err(key, "polygon is not convex (or has repeated vertices); split it into convex pieces")
-
-
-def _length(x: float) -> str:
-    if x >= 1.0:
-        return f"{x:.3g} m"
-    if x >= 1e-3:
-        return f"{x * 1e3:.3g} mm"
-    return f"{x * 1e6:.3g} µm"
+    problem = convex_polygon_problem(vertices)
+    if problem is not None:
+        raise t.err(key, problem)
 
 
 def _read_patch(t: _Table, materials, surfaces: list[Surface], scale: float) -> Patch:
