@@ -5,9 +5,9 @@
 Stages (from `Picture.metadata["seconds"]`): ray casting (camera rays and
 hidden-surface removal), direct light (with shadows), indirect lookup
 (eqs. 11-13 on the mesh), shading (reflectance, patches) and composing the
-image.  The direct light is `nishita_jax.shadows.direct_illuminance` when it
-exists; otherwise the unshadowed `nishita_jax.direct.illuminance` summed
-over the lights stands in for it (said in the output).  The indirect values
+image.  The direct light is `nishita_jax.lights.direct_illuminance` when it
+exists; otherwise the unshadowed `Light.illuminance` summed over the lights
+stands in for it (said in the output).  The indirect values
 at the mesh points are a smooth made-up field, so that only the lookup is
 timed, not the interreflection solve.
 """
@@ -33,17 +33,16 @@ from nishita_jax.scenefile import load_scene  # noqa: E402
 
 
 def _direct_function():
-    if importlib.util.find_spec("nishita_jax.shadows") is not None:
-        from nishita_jax.shadows import direct_illuminance
+    if importlib.util.find_spec("nishita_jax.lights") is not None:
+        from nishita_jax.lights import direct_illuminance
 
-        return direct_illuminance, "shadows.direct_illuminance (with shadows)"
-    from nishita_jax.direct import illuminance
+        return direct_illuminance, "lights.direct_illuminance (with shadows)"
 
     def unshadowed(points, normals, lights, occluders, *, owner=None, length_scale, shadows=True):
-        per = np.array([illuminance(light, points, normals) for light in lights]).reshape(len(lights), len(points))
+        per = np.array([light.illuminance(points, normals) for light in lights]).reshape(len(lights), len(points))
         return SimpleNamespace(total=per.sum(axis=0), per_light=per)
 
-    return unshadowed, "direct.illuminance (UNSHADOWED stand-in: shadows.py not there yet)"
+    return unshadowed, "Light.illuminance (UNSHADOWED stand-in: lights.py not there yet)"
 
 
 def main(argv=None) -> None:

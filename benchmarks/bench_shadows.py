@@ -16,11 +16,12 @@ import time
 
 import numpy as np
 
-from nishita_jax.direct import illuminance
+from nishita_jax.lights import direct_illuminance
 from nishita_jax.mesh import build_mesh
 from nishita_jax.scene import AreaLight
 from nishita_jax.scenefile import load_scene
-from nishita_jax.shadows import classify_points, direct_illuminance, shadow_volumes, visible_polygon_illuminance
+from nishita_jax.penumbra import visible_polygon_illuminance
+from nishita_jax.shadows import classify_points, shadow_volumes
 from nishita_jax._tolerance import TOL
 
 
@@ -52,7 +53,7 @@ def main() -> None:
         v = np.asarray(light.vertices)
         vol = shadow_volumes(v, solids, reach=scale, length_scale=scale)
         um, near = classify_points(mesh.points, vol, owner, TOL.ray_offset * scale)
-        reached = illuminance(light, mesh.points, mesh.normals) > 0.0
+        reached = light.illuminance(mesh.points, mesh.normals) > 0.0
         go = np.flatnonzero(~um & near.any(axis=1) & reached)
         clock = time.perf_counter()
         visible_polygon_illuminance(mesh.points[go], mesh.normals[go], v, light.luminance, vol.occluders, near[go], length_scale=scale)

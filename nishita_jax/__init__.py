@@ -17,6 +17,7 @@ from .errors import ArgumentError, GeometryError, IESError, InputError, Internal
 from .formfactor import DenseFormFactors, TiledFormFactors, gather_matrix, make_operator, mesh_positions
 from .geometry import ConvexPolyhedron, box_polyhedron, hull_polyhedron
 from .ies import Photometry, load_ies, parse_ies
+from .lights import DirectResult, Light, direct_illuminance
 from .mesh import FaceGrid, Mesh, build_mesh, default_width, interpolation_weights
 from .pipeline import Prepared, Result, evaluate, illuminance_model, prepare, render_scene, solve_scene
 from .warmstart import ReflectanceBasis, reflectance_basis
@@ -37,7 +38,6 @@ from .scene import (
     Surface,
 )
 from .scenefile import load_scene, loads_scene, scene_from_dict, scene_to_dict
-from .shadows import DirectResult, direct_illuminance
 from .sensors import Targets, scene_targets
 from .solve import RESULTS, InterreflectionSolution, LinearSolve, Series, result_name, solve_interreflection
 from .visibility import Occluders, PackedVisibility, visibility_matrix
@@ -97,6 +97,7 @@ __all__ = [
     "Grid",
     "IESPointLight",
     "InterreflectionSolution",
+    "Light",
     "LinearLight",
     "LinearSolve",
     "Mesh",

@@ -1,10 +1,11 @@
-"""Exact direct illuminance from unobstructed sources, in NumPy.
+"""Exact direct illuminance from unobstructed sources, in NumPy: the closed forms.
 
 Every function takes receiving points ``points`` (N, 3) and the unit normals
 ``normals`` (N, 3) of the surfaces they lie on, and returns the illuminance in
-lux, (N,), zero where the source lies behind the point.  Shadows are the
-business of `nishita_jax.shadows`, which sums the pieces computed here over the
-visible parts of each source.
+lux, (N,), zero where the source lies behind the point.  They are pure
+formulas over arrays: each light class (`nishita_jax.lights`) calls the one of
+its kind, and shadows (`nishita_jax.shadows`, `nishita_jax.penumbra`) sum the
+pieces computed here over the visible parts of each source.
 
 Point sources.  E = I cos(theta) / r^2, with I the intensity (cd) toward the
 point: constant for a `PointLight`, from the candela table for an
@@ -53,6 +54,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._polyclip import clip_halfspace, padded_edges, polygon_normal_batch
+from ._tolerance import TOL
 from ._types import Float, Int, NDArray
 from .errors import ArgumentError, GeometryError
 from .geometry import ConvexPolyhedron, polygon_normal
@@ -64,8 +66,6 @@ __all__ = [
     "polyhedron_illuminance",
     "point_illuminance",
     "segment_illuminance",
-    "ies_intensity_toward",
-    "illuminance",
 ]
 
 
@@ -259,13 +259,6 @@ def point_illuminance(
     return np.where(ok, intensity * cos_r / np.where(ok, r2 * r, 1.0), 0.0)
 
 
-def ies_intensity_toward(light, points: Float[NDArray, "N 3"]) -> Float[NDArray, " N"]:
-    """Intensity (cd) of an `IESPointLight` toward each point, its `scale` included."""
-    from .ies import ies_candela_toward
-
-    return ies_candela_toward(light.photometry, light.aim, light.c0, light.scale, light.position, points)
-
-
 def _beta_minus_sin(beta: NDArray) -> NDArray:
     """beta - sin(beta) without cancellation for small beta (>= 0)."""
     small = beta < 0.25
@@ -293,8 +286,8 @@ def segment_illuminance(
     start, 1 at end; clamped to [0, 1]) whose light is summed, e.g. the pieces
     left visible by occluders; pairs with t1 <= t0 are ignored.  Without them
     the whole tube.  Each piece is clipped to the point's horizon.  Points on
-    the tube's line (closer than 1e-12 of its length) get 0: the exact value
-    is 0 off the tube and infinite on it.
+    the tube's line (closer than `TOL.on_tube` times its length) get 0: the
+    exact value is 0 off the tube and infinite on it.
     """
     points, normals = _points_normals(points, normals)
     start = np.asarray(start, dtype=np.float64)
@@ -336,7 +329,7 @@ def segment_illuminance(
     ta = np.where(aa > 0.0, np.maximum(ta, tc), ta)
     tb = np.where(aa < 0.0, np.minimum(tb, tc), tb)
     valid &= (aa != 0.0) | (bb > 0.0)
-    valid &= (tb > ta) & (h[:, None] > 1e-12 * length)
+    valid &= (tb > ta) & (h[:, None] > TOL.on_tube * length)
     ta = np.where(valid, ta, 0.0)
     tb = np.where(valid, tb, 1.0)
     hh = np.where(valid, h[:, None], 1.0)
@@ -357,19 +350,3 @@ def segment_illuminance(
     e = np.where(valid, along + across, 0.0).sum(axis=1)
     return float(intensity) * np.maximum(e, 0.0)
 
-
-def illuminance(light, points: Float[NDArray, "N 3"], normals: Float[NDArray, "N 3"]) -> Float[NDArray, " N"]:
-    """Unshadowed illuminance (lux) from any scene light (`nishita_jax.scene.Light`)."""
-    from .scene import AreaLight, IESPointLight, LinearLight, PointLight, PolyhedronLight
-
-    if isinstance(light, PointLight):
-        return point_illuminance(points, normals, light.position, light.intensity)
-    if isinstance(light, IESPointLight):
-        return point_illuminance(points, normals, light.position, ies_intensity_toward(light, points))
-    if isinstance(light, LinearLight):
-        return segment_illuminance(points, normals, light.start, light.end, light.intensity)
-    if isinstance(light, AreaLight):
-        return polygon_illuminance(points, normals, light.vertices, light.luminance)
-    if isinstance(light, PolyhedronLight):
-        return polyhedron_illuminance(points, normals, light.polyhedron, light.luminance)
-    raise ArgumentError(f"unknown light type {type(light).__name__}")

@@ -94,7 +94,7 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
     """
     from .formfactor import make_operator, mesh_positions
     from .mesh import build_mesh
-    from .shadows import direct_illuminance
+    from .lights import direct_illuminance
     from .visibility import Occluders, PackedVisibility, visibility_matrix
 
     seconds: dict[str, float] = {}

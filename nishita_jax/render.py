@@ -17,7 +17,7 @@ point.  Everything is vectorised over rays, in chunks that bound memory.
 At each visible point the illuminance is
 
 * direct: exact, with umbrae and penumbrae, from every light (the paper's
-  Appendix), by `nishita_jax.shadows.direct_illuminance` (or the function
+  Appendix), by `nishita_jax.lights.direct_illuminance` (or the function
   passed as ``direct_fn``);
 * indirect: bilinear interpolation of the interreflected illuminance solved
   at the mesh points of the face it lies on (eqs. 11-13), by
@@ -432,7 +432,7 @@ def emitted_luminance(
 
 def _default_direct() -> Callable[..., Any]:
     try:
-        from .shadows import direct_illuminance
+        from .lights import direct_illuminance
     except ImportError as exc:  # pragma: no cover - until nishita_jax.shadows exists
         raise ArgumentError(f"direct light needs nishita_jax.shadows ({exc}); pass direct_fn=") from None
     return direct_illuminance
@@ -482,7 +482,7 @@ def render(
     samples:             rays per pixel (default ``scene.camera.samples``)
     direct_fn:           ``f(points, normals, lights, occluders, *, owner,
                          length_scale, shadows) -> obj with .total (N,)``
-                         (default `nishita_jax.shadows.direct_illuminance`)
+                         (default `nishita_jax.lights.direct_illuminance`)
     progress:            tqdm bar over ray chunks; None: when stderr is a terminal
     indirect_unshadowed: (mesh.n,) float, indirect illuminance solved without
                          shadow functions; with it the picture also holds

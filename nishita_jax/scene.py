@@ -8,21 +8,21 @@ which validates every key, or directly from Python, where the same checks run
 in `Scene.__post_init__` via `nishita_jax.scenefile.validate`.
 
 Light sources are kept apart from shapes (as in pbrt): each source type is its
-own class with the geometry and photometry it needs, and each answers
-`flux()` and `bounds()`; the illuminance they give is the business of
-`nishita_jax.direct`.
+own class in `nishita_jax.lights` (re-exported here), with the geometry and
+photometry it needs, and each answers the questions of the `Light` protocol.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Literal, Union
+from typing import Literal
 
 import numpy as np
 
 from ._types import Float, Int, NDArray
 from .errors import SceneError
-from .geometry import ConvexPolyhedron, polygon_area, polygon_normal
+from .geometry import ConvexPolyhedron
+from .lights import AreaLight, IESPointLight, Light, LinearLight, PointLight, PolyhedronLight
 
 __all__ = [
     "SceneError",
@@ -64,98 +64,6 @@ class Patch:
 
     vertices: Float[NDArray, "m 3"]
     material: str
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class PointLight:
-    """Isotropic point source; `intensity` in cd."""
-
-    position: Float[NDArray, " 3"]
-    intensity: float
-
-    def flux(self) -> float:
-        return 4.0 * np.pi * self.intensity
-
-    def bounds(self) -> Float[NDArray, "2 3"]:
-        return np.stack([self.position, self.position])
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class IESPointLight:
-    """Goniometric point source from an IES LM-63 file (type C).
-
-    `aim` is the direction of vertical angle 0, `c0` that of horizontal angle
-    0 (made orthogonal to aim); `scale` is the file's candela multiplier times
-    its ballast factors times the scene's multiplier.  `photometry` is an
-    `nishita_jax.ies.Photometry`.
-    """
-
-    position: Float[NDArray, " 3"]
-    photometry: object
-    aim: Float[NDArray, " 3"]
-    c0: Float[NDArray, " 3"]
-    scale: float
-    path: str = ""
-
-    def flux(self) -> float:
-        return self.scale * float(self.photometry.flux())  # type: ignore[attr-defined]
-
-    def bounds(self) -> Float[NDArray, "2 3"]:
-        return np.stack([self.position, self.position])
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class LinearLight:
-    """Thin diffuse tube from `start` to `end`; `intensity` in cd per metre,
-    seen perpendicular to the tube (at angle psi from the axis: intensity sin psi)."""
-
-    start: Float[NDArray, " 3"]
-    end: Float[NDArray, " 3"]
-    intensity: float
-
-    def flux(self) -> float:
-        # a Lambertian line: dI = I sin(psi) dl, flux = pi^2 I L
-        return float(np.pi**2 * self.intensity * np.linalg.norm(self.end - self.start))
-
-    def bounds(self) -> Float[NDArray, "2 3"]:
-        p = np.stack([self.start, self.end])
-        return np.stack([p.min(axis=0), p.max(axis=0)])
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class AreaLight:
-    """Convex planar Lambertian polygon, `luminance` in cd/m², emitting on the
-    side from which its vertices run counter-clockwise."""
-
-    vertices: Float[NDArray, "m 3"]
-    luminance: float
-
-    @property
-    def normal(self) -> Float[NDArray, " 3"]:
-        return polygon_normal(self.vertices)
-
-    def flux(self) -> float:
-        return float(np.pi * self.luminance * polygon_area(self.vertices))
-
-    def bounds(self) -> Float[NDArray, "2 3"]:
-        return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class PolyhedronLight:
-    """Convex solid each of whose faces has `luminance` (cd/m²), seen from outside."""
-
-    polyhedron: ConvexPolyhedron
-    luminance: float
-
-    def flux(self) -> float:
-        return float(np.pi * self.luminance * self.polyhedron.face_areas().sum())
-
-    def bounds(self) -> Float[NDArray, "2 3"]:
-        return self.polyhedron.bounds
-
-
-Light = Union[PointLight, IESPointLight, LinearLight, AreaLight, PolyhedronLight]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

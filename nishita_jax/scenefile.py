@@ -30,17 +30,13 @@ from .geometry import (
     convex_polygon_problem,
     hull_polyhedron,
 )
+from .lights import Light, read_light
 from .scene import (
-    AreaLight,
     Camera,
     FitSettings,
     Grid,
-    IESPointLight,
-    LinearLight,
     MeshSettings,
     Patch,
-    PointLight,
-    PolyhedronLight,
     Scene,
     Sensor,
     SolveSettings,
@@ -391,54 +387,26 @@ def _read_patch(t: _Table, materials, surfaces: list[Surface], scale: float) -> 
     raise t.err("vertices", "the patch lies on no face of the room or of a solid")
 
 
-def _read_light(t: _Table, base_dir: str):
-    kind = t.string("type")
-    if kind == "point":
-        t.check_keys({"type", "position", "intensity", "ies", "aim", "c0", "multiplier"})
-        position = t.vector("position")
-        if t.has("ies"):
-            if t.has("intensity"):
-                raise t.err("intensity", "give either intensity or ies, not both")
-            rel = t.string("ies")
-            path = os.path.join(base_dir, rel)
-            if not os.path.isfile(path):
-                raise t.err("ies", f"no such file: {path}")
-            from .ies import IESError, load_ies
+class _LightTable(_Table):
+    """A ``[[light]]`` table for its light's reader (`nishita_jax.lights.LightTable`)."""
 
-            try:
-                photometry = load_ies(path)
-            except IESError as exc:
-                raise t.err("ies", f"{rel}: {exc}") from None
-            aim = t.vector("aim", [0.0, 0.0, -1.0], nonzero=True)
-            aim = aim / np.linalg.norm(aim)
-            c0 = t.vector("c0", [1.0, 0.0, 0.0], nonzero=True)
-            c0 = c0 - (c0 @ aim) * aim
-            if not np.linalg.norm(c0) > 1e-9 * np.linalg.norm(t.vector("c0", [1.0, 0.0, 0.0])):
-                raise t.err("c0", "must not be parallel to aim")
-            c0 = c0 / np.linalg.norm(c0)
-            multiplier = t.number("multiplier", 1.0, lo=0.0)
-            scale = multiplier * photometry.multiplier * photometry.ballast_factor * photometry.ballast_lamp_factor
-            return IESPointLight(position=position, photometry=photometry, aim=aim, c0=c0, scale=scale, path=rel)
-        for key in ("aim", "c0", "multiplier"):
-            if t.has(key):
-                raise t.err(key, "only for an IES light (give ies = \"file.ies\")")
-        return PointLight(position=position, intensity=t.number("intensity", lo=0.0))
-    if kind == "linear":
-        t.check_keys({"type", "start", "end", "intensity"})
-        start, end = t.vector("start"), t.vector("end")
-        if not np.linalg.norm(end - start) > 0.0:
-            raise t.err("end", "must differ from start: the tube has no length")
-        return LinearLight(start=start, end=end, intensity=t.number("intensity", lo=0.0))
-    if kind == "area":
-        t.check_keys({"type", "vertices", "luminance"})
-        vertices = t.points("vertices", min_count=3)
-        _check_polygon(t, "vertices", vertices)
-        return AreaLight(vertices=vertices, luminance=t.number("luminance", lo=0.0))
-    if kind == "polyhedron":
-        t.check_keys({"type", "min", "max", "vertices", "luminance"})
-        poly, _ = _read_polyhedron(t, base_dir, allow_mesh=False)
-        return PolyhedronLight(polyhedron=poly, luminance=t.number("luminance", lo=0.0))
-    raise t.err("type", f"unknown light type '{kind}' (expected point, linear, area or polyhedron)")
+    def __init__(self, t: _Table, base_dir: str):
+        super().__init__(t.data, t.where)
+        self.base_dir = base_dir
+
+    def polyhedron(self) -> ConvexPolyhedron:
+        return _read_polyhedron(self, self.base_dir, allow_mesh=False)[0]
+
+    def file(self, key: str) -> tuple[str, str]:
+        rel = self.string(key)
+        path = os.path.join(self.base_dir, rel)
+        if not os.path.isfile(path):
+            raise self.err(key, f"no such file: {path}")
+        return rel, path
+
+
+def _read_light(t: _Table, base_dir: str) -> Light:
+    return read_light(_LightTable(t, base_dir))
 
 
 def _read_grid(t: _Table, k: int) -> Grid:
@@ -565,21 +533,7 @@ def scene_to_dict(scene: Scene) -> dict:
         out["solid"] = [{"name": s.name, **surface(s)} for s in scene.solids]
     if scene.patches:
         out["patch"] = [{"vertices": _list(p.vertices), "material": p.material} for p in scene.patches]
-    lights = []
-    for light in scene.lights:
-        if isinstance(light, PointLight):
-            lights.append({"type": "point", "position": _list(light.position), "intensity": light.intensity})
-        elif isinstance(light, IESPointLight):
-            ph = light.photometry
-            mult = light.scale / (ph.multiplier * ph.ballast_factor * ph.ballast_lamp_factor)  # type: ignore[attr-defined]
-            lights.append({"type": "point", "position": _list(light.position), "ies": light.path,
-                           "aim": _list(light.aim), "c0": _list(light.c0), "multiplier": mult})
-        elif isinstance(light, LinearLight):
-            lights.append({"type": "linear", "start": _list(light.start), "end": _list(light.end), "intensity": light.intensity})
-        elif isinstance(light, AreaLight):
-            lights.append({"type": "area", "vertices": _list(light.vertices), "luminance": light.luminance})
-        elif isinstance(light, PolyhedronLight):
-            lights.append({"type": "polyhedron", "vertices": _list(light.polyhedron.vertices), "luminance": light.luminance})
+    lights = [light.to_dict() for light in scene.lights]
     if lights:
         out["light"] = lights
     if scene.sensors:

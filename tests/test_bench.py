@@ -92,12 +92,11 @@ def test_peer_compatible_keeps_the_direct_light():
     """Moving the luminaires 1 mm down changes the desk-top direct light by well under 0.1 %."""
     shipped = bench._example("computer-room")
     scene, _ = bench.peer_compatible(shipped)
-    from nishita_jax.direct import illuminance
 
     p = np.array([s.position for s in shipped.sensors[:12]])
     n = np.array([s.normal for s in shipped.sensors[:12]])
-    a = sum(illuminance(l, p, n) for l in shipped.lights)
-    b = sum(illuminance(l, p, n) for l in scene.lights)
+    a = sum(l.illuminance(p, n) for l in shipped.lights)
+    b = sum(l.illuminance(p, n) for l in scene.lights)
     np.testing.assert_allclose(b, a, rtol=1e-3)
 
 

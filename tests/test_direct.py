@@ -17,7 +17,6 @@ from scipy.spatial.transform import Rotation
 from nishita_jax.errors import ArgumentError
 from nishita_jax import _polyclip
 from nishita_jax.direct import (
-    illuminance,
     lambert_edge_terms,
     point_illuminance,
     polygon_illuminance,
@@ -640,10 +639,10 @@ def test_tube_properties(seed):
     np.testing.assert_allclose(segment_illuminance(p, n, e, s, 1.0), got, rtol=1e-12, atol=1e-15)
 
 
-# ---------------------------------------------------------------- dispatch
+# ---------------------------------------------------------------- the lights' closed forms
 
 
-def test_illuminance_dispatch(rng):
+def test_each_light_calls_its_closed_form(rng):
     p = rng.normal(size=(5, 3))
     n = rng.normal(size=(5, 3))
     sq = np.array([[0, 0, 3], [0, 1, 3], [1, 1, 3], [1, 0, 3]], float)
@@ -655,6 +654,4 @@ def test_illuminance_dispatch(rng):
         (PolyhedronLight(box, 9.0), polyhedron_illuminance(p, n, box, 9.0)),
     ]
     for light, want in pairs:
-        np.testing.assert_array_equal(illuminance(light, p, n), want)
-    with pytest.raises(ArgumentError, match="unknown light"):
-        illuminance(object(), p, n)
+        np.testing.assert_array_equal(light.illuminance(p, n), want)

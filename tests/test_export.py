@@ -14,7 +14,6 @@ import os
 import shutil
 import subprocess
 import sys
-import types
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -37,6 +36,7 @@ from nishita_jax.export import (
     sensor_targets,
 )
 from nishita_jax.geometry import box_polyhedron, polygon_area, polygon_normal
+from nishita_jax.ies import load_ies
 from nishita_jax.scene import IESPointLight, Scene, Sensor, Surface
 from nishita_jax.scenefile import load_scene, scene_from_dict
 
@@ -192,8 +192,9 @@ def ies_scene(tmp_path, aim, c0, sensors, multiplier=1.5, header="IESNA:LM-63-20
     aim = np.asarray(aim, float) / np.linalg.norm(aim)
     c0 = np.asarray(c0, float) - (np.asarray(c0, float) @ aim) * aim
     c0 /= np.linalg.norm(c0)
-    # the factors the scene reader takes from the file: candela multiplier 2.0, ballast 0.8, ballast-lamp
-    photometry = types.SimpleNamespace(multiplier=2.0, ballast_factor=0.8, ballast_lamp_factor=ballast_lamp)
+    # the file's factors, as the scene reader takes them: candela multiplier 2.0, ballast 0.8, ballast-lamp
+    photometry = load_ies(path)
+    assert (photometry.multiplier, photometry.ballast_factor, photometry.ballast_lamp_factor) == (2.0, 0.8, ballast_lamp)
     light = IESPointLight(position=np.array([2.0, 1.5, 2.0]), photometry=photometry, aim=aim, c0=c0,
                           scale=multiplier * 2.0 * 0.8 * ballast_lamp, path=str(path))
     room = Surface("room", box_polyhedron([0, 0, 0], [4, 3, 3]), ("black",) * 6, is_room=True)

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, strategies as st
 from scipy.integrate import dblquad
 
-from nishita_jax.direct import illuminance, ies_intensity_toward, point_illuminance
+from nishita_jax.direct import point_illuminance
 from nishita_jax.ies import IESError, Photometry, ies_angles, ies_candela_toward, load_ies, parse_ies
 from nishita_jax.scene import IESPointLight
 
@@ -225,7 +225,7 @@ def test_rotationally_symmetric_file_is_a_point_source(rng):
     d = pts - light.position
     gamma = np.degrees(np.arccos(d @ aim / np.linalg.norm(d, axis=1) / np.linalg.norm(aim)))
     intensity = scale * np.interp(gamma, v, curve)
-    np.testing.assert_allclose(ies_intensity_toward(light, pts), intensity, rtol=1e-12)
-    np.testing.assert_allclose(illuminance(light, pts, nrm), point_illuminance(pts, nrm, light.position, intensity), rtol=1e-12)
+    np.testing.assert_allclose(light.intensity_toward(pts), intensity, rtol=1e-12)
+    np.testing.assert_allclose(light.illuminance(pts, nrm), point_illuminance(pts, nrm, light.position, intensity), rtol=1e-12)
     # and the light's flux is its scale times the table's
     assert light.flux() == pytest.approx(scale * photometry.flux())

@@ -3,7 +3,7 @@
 References are independent: a per-ray slab test for boxes, a direct
 ray-plane intersection for the wall, the closed form I cos(theta) / r^2 with
 a per-point slab shadow test, and a regular-grid bilinear mesh written here.
-The real `shadows.direct_illuminance` and `mesh` module are used too, where
+The real `lights.direct_illuminance` and `mesh` module are used too, where
 they exist.
 """
 
@@ -194,7 +194,7 @@ def direct_fns():
 def get_direct(kind, boxes=()):
     if kind == "fake":
         return make_fake_direct(boxes)
-    from nishita_jax.shadows import direct_illuminance
+    from nishita_jax.lights import direct_illuminance
 
     return direct_illuminance
 

@@ -144,6 +144,46 @@ def test_missing_file_and_missing_ies(tmp_path):
         scene_from_dict(d, base_dir=str(tmp_path))
 
 
+IES_BAD = [
+    ({"aim": [0, 0, 0]}, "light[0].aim: must not be the zero vector"),
+    ({"c0": [0, 0, 0]}, "light[0].c0: must not be the zero vector"),
+    ({"c0": [0, 0, 2]}, "light[0].c0: must not be parallel to aim"),
+    ({"multiplier": -1}, "light[0].multiplier: must be at least 0 (got -1)"),
+    ({"intensity": 5}, "light[0].intensity: give either intensity or ies, not both"),
+    ({"ies": 3}, "light[0].ies: must be a string, not an integer"),
+]
+
+
+@pytest.mark.parametrize("change,message", IES_BAD, ids=[m.split(":")[0] + ":" + m.split(": ")[1][:12] for _, m in IES_BAD])
+def test_bad_ies_light_keys(change, message):
+    d = with_change(("light", 0), {"type": "point", "position": [2, 1.5, 2.4], "ies": "downlight.ies", **change})
+    with pytest.raises(SceneError) as info:
+        scene_from_dict(d, base_dir=os.path.dirname(example_path("empty-room")))
+    assert str(info.value) == message
+
+
+@pytest.mark.parametrize("key", ["aim", "c0", "multiplier"])
+def test_ies_keys_need_an_ies_file(key):
+    d = with_change(("light", 0, key), [0, 0, 1] if key != "multiplier" else 2.0)
+    with pytest.raises(SceneError, match=rf"^light\[0\]\.{key}: only for an IES light \(give ies = \"file.ies\"\)$"):
+        scene_from_dict(d)
+
+
+def test_light_tables_round_trip_exactly():
+    d = copy.deepcopy(BASE)
+    d["light"].append({"type": "point", "position": [1, 1, 2], "ies": "downlight.ies", "aim": [0.2, 0, -1], "multiplier": 0.5})
+    base_dir = os.path.dirname(example_path("empty-room"))
+    scene = scene_from_dict(d, base_dir=base_dir)
+    tables = scene_to_dict(scene)["light"]
+    assert [t["type"] for t in tables] == ["point", "area", "linear", "polyhedron", "point"]
+    again = scene_to_dict(scene_from_dict(scene_to_dict(scene), base_dir=base_dir))["light"]
+    assert again[:4] == tables[:4]
+    # the reader normalises aim and c0 again: an ulp may move
+    assert again[4].keys() == tables[4].keys() and again[4]["ies"] == "downlight.ies"
+    for key in ("aim", "c0"):
+        np.testing.assert_allclose(again[4][key], tables[4][key], rtol=0, atol=1e-15)
+
+
 def test_materials_may_be_left_out_without_surfaces():
     scene = scene_from_dict({"light": [{"type": "point", "position": [0, 0, 1], "intensity": 10}],
                              "sensor": [{"position": [0, 0, 0], "normal": [0, 0, 1]}]})

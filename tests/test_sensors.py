@@ -69,7 +69,7 @@ def _own_monte_carlo(scene, prepared, result, k, rays=20000, seed=0):
     rho (exact direct + interpolated indirect) / pi at each hit; no mesh, no form factor."""
     from nishita_jax.pipeline import _owner_of_points
     from nishita_jax.render import _hit_reflectance, _patch_faces, cast_rays, face_reflectance, interpolate_indirect, surface_face_offsets
-    from nishita_jax.shadows import direct_illuminance
+    from nishita_jax.lights import direct_illuminance
 
     s = scene.sensors[k]
     o, n = np.asarray(s.position, float), np.asarray(s.normal, float) / np.linalg.norm(s.normal)

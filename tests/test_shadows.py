@@ -31,15 +31,10 @@ from shapely.ops import unary_union
 
 from nishita_jax.errors import ArgumentError
 from nishita_jax._tolerance import TOL
-from nishita_jax.direct import illuminance
 from nishita_jax.geometry import box_polyhedron, hull_polyhedron
 from nishita_jax.scene import AreaLight, IESPointLight, LinearLight, PointLight, PolyhedronLight
-from nishita_jax.shadows import (
-    DirectResult,
-    classify_points,
-    direct_illuminance,
-    shadow_volumes,
-)
+from nishita_jax.lights import DirectResult, direct_illuminance
+from nishita_jax.shadows import classify_points, shadow_volumes
 
 REL = 1e-6
 SCALE = 10.0
@@ -246,7 +241,7 @@ def run_area(src, boxes, points, normals, luminance=1000.0, owner=None, scale=SC
     lamp = AreaLight(np.asarray(src, float), luminance)
     solids = [box_polyhedron(lo, hi) for lo, hi in boxes]
     res = direct_illuminance(points, normals, [lamp], solids, owner=owner, length_scale=scale)
-    free = illuminance(lamp, points, normals)
+    free = lamp.illuminance(points, normals)
     planes = [_planes_of(_box_vertices(lo, hi)) for lo, hi in boxes]
     ref = np.array(
         [
@@ -422,7 +417,7 @@ def test_window_and_rotated_occluders(rng):
     normals = np.tile(UP, (30, 1))
     lamp = AreaLight(window, 500.0)
     res = direct_illuminance(pts, normals, [lamp], [solid], length_scale=SCALE)
-    free = illuminance(lamp, pts, normals)
+    free = lamp.illuminance(pts, normals)
     ref = np.array([ref_area(p, UP, window, [_planes_of(corners)], 500.0) for p in pts])
     assert_close(res.total, ref, free)
     assert res.penumbra[0] > 3 and res.skipped[0] == 0
@@ -440,7 +435,7 @@ def test_polyhedron_source(rng):
     normals[20:] *= -1  # the wall points face -x, towards the lamp
     solids = [box_polyhedron(*b) for b in boxes]
     res = direct_illuminance(pts, normals, [light], solids, length_scale=SCALE)
-    free = illuminance(light, pts, normals)
+    free = light.illuminance(pts, normals)
     planes = [_planes_of(_box_vertices(*b)) for b in boxes]
     # the box's faces, counter-clockwise seen from outside, written out here
     x0, y0, z0 = lo
@@ -471,7 +466,7 @@ def test_linear_source(rng):
     pts = np.c_[rng.uniform(0.5, 3.19, 40), rng.uniform(0.3, 2.7, 40), np.zeros(40)]
     normals = np.tile(UP, (40, 1))
     res = direct_illuminance(pts, normals, [tube], [box_polyhedron(*b) for b in boxes], length_scale=SCALE)
-    free = illuminance(tube, pts, normals)
+    free = tube.illuminance(pts, normals)
     planes = [_planes_of(_box_vertices(*b)) for b in boxes]
     ref = np.array([ref_linear(p, UP, tube.start, tube.end, 250.0, planes) for p in pts])
     assert_close(res.total, ref, free)
@@ -496,7 +491,7 @@ def test_linear_source_on_faces_and_tilted(rng):
     normals = np.r_[np.tile(UP, (20, 1)), np.tile(n, (10, 1))]
     owner = np.r_[np.zeros(20, dtype=np.int64), np.full(10, 2)]
     res = direct_illuminance(pts, normals, [tube], [box_polyhedron(*b) for b in boxes], owner=owner, length_scale=SCALE)
-    free = illuminance(tube, pts, normals)
+    free = tube.illuminance(pts, normals)
     planes = [_planes_of(_box_vertices(*b)) for b in boxes]
     ref = np.array([ref_linear(p, normals[i], tube.start, tube.end, 100.0, [pl for k, pl in enumerate(planes) if k != owner[i]]) for i, p in enumerate(pts)])
     assert_close(res.total, ref, free)
@@ -511,7 +506,7 @@ def test_point_sources_binary(rng):
     normals = np.tile(UP, (len(pts), 1))
     light = PointLight(np.array([2.0, 1.5, 2.9]), 800.0)
     res = direct_illuminance(pts, normals, [light], solids, length_scale=SCALE)
-    free = illuminance(light, pts, normals)
+    free = light.illuminance(pts, normals)
     blocked = np.any([ref_blocked(light.position, pts, pl, eps=1e-9) for pl in planes], axis=0)
     assert np.array_equal(res.total, np.where(blocked, 0.0, free))
     assert res.umbra[0] == blocked.sum() > 0 and res.penumbra[0] == 0
@@ -531,7 +526,7 @@ def test_ies_point_source_shadows(rng):
     pts = np.c_[rng.uniform(0.5, 3.5, 100), rng.uniform(0.3, 2.7, 100), np.zeros(100)]
     normals = np.tile(UP, (100, 1))
     res = direct_illuminance(pts, normals, [light], [box_polyhedron(*DESK)], length_scale=SCALE)
-    free = illuminance(light, pts, normals)
+    free = light.illuminance(pts, normals)
     blocked = ref_blocked(light.position, pts, _planes_of(_box_vertices(*DESK)), eps=1e-9)
     assert np.array_equal(res.total, np.where(blocked, 0.0, free)) and blocked.any() and (free[~blocked] > 0).any()
 
@@ -550,7 +545,7 @@ def test_own_solid_never_shadows_its_points(rng):
     lights = [AreaLight(ceiling_lamp(0.5, 3.0, 0.5, 2.5), 1000.0), AreaLight(np.array([[3.5, 0.5, 0.2], [3.5, 0.5, 2.0], [3.5, 2.5, 2.0], [3.5, 2.5, 0.2]]), 300.0),
               PointLight(np.array([3.0, 0.4, 0.3]), 500.0), LinearLight(np.array([0.5, 0.5, 0.4]), np.array([3.5, 2.5, 0.4]), 100.0)]
     for light in lights:
-        free = illuminance(light, pts, normals)
+        free = light.illuminance(pts, normals)
         own = direct_illuminance(pts, normals, [light], [desk], owner=np.zeros(len(pts), dtype=np.int64), length_scale=SCALE)
         anon = direct_illuminance(pts, normals, [light], [desk], length_scale=SCALE)
         assert np.array_equal(own.total, free) and (free > 0).sum() >= 8
@@ -601,7 +596,7 @@ def test_shadows_off_and_bookkeeping(rng):
     solids = [box_polyhedron(*DESK)]
     off = direct_illuminance(pts, normals, lights, solids, length_scale=SCALE, shadows=False)
     for k, light in enumerate(lights):
-        assert np.array_equal(off.per_light[k], illuminance(light, pts, normals))
+        assert np.array_equal(off.per_light[k], light.illuminance(pts, normals))
     on = direct_illuminance(pts, normals, lights, solids, length_scale=SCALE)
     assert isinstance(on, DirectResult)
     assert np.array_equal(on.total, on.per_light.sum(axis=0))
@@ -737,7 +732,7 @@ def test_rigid_motion_and_scaling(seed, s):
     b = direct_illuminance(_rigid(pts, rot, shift, s), rot.apply(normals), moved, [hull_polyhedron(_rigid(c, rot, shift, s)) for c in corners], length_scale=SCALE * s)
     # area sources see solid angles: unchanged; a point source 1/s^2; a tube of cd/m 1/s
     expect = a.per_light * np.array([1.0, s**-2, 1.0 / s, 1.0])[:, None]
-    free = np.array([illuminance(l, pts, normals) for l in lights]) * np.array([1.0, s**-2, 1.0 / s, 1.0])[:, None]
+    free = np.array([l.illuminance(pts, normals) for l in lights]) * np.array([1.0, s**-2, 1.0 / s, 1.0])[:, None]
     assert np.all(np.abs(b.per_light - expect) <= 1e-9 * expect + 1e-12 * free)
     assert np.all(a.umbra + a.penumbra > 0)
 

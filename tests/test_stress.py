@@ -25,7 +25,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from nishita_jax import bench
-from nishita_jax.direct import illuminance
 from nishita_jax.pipeline import evaluate, prepare
 from nishita_jax.scene import AreaLight
 from nishita_jax.scenefile import scene_from_dict, scene_to_dict
@@ -252,7 +251,7 @@ def test_sliver_fin():
 @pytest.mark.parametrize("case", range(3))
 def test_grazing_sources_against_hemisphere_quadrature(case):
     name, v, pts, nrm = bench._grazing_cases()[case]
-    exact = np.asarray(illuminance(AreaLight(v, 1000.0), pts, nrm))
+    exact = np.asarray(AreaLight(v, 1000.0).illuminance(pts, nrm))
     assert np.all(np.isfinite(exact)) and np.all(exact >= 0.0)
     quad = np.array([hemisphere_quadrature(v, 1000.0, p, n) for p, n in zip(pts, nrm)])
     # the quadrature's error is that of the hit indicator's edge: ~1/n of the largest value
@@ -262,13 +261,13 @@ def test_grazing_sources_against_hemisphere_quadrature(case):
 def test_panel_foot_tends_to_half_pi_l():
     """A point at the foot of a wide vertical panel sees half its hemisphere filled: E -> pi L / 2."""
     panel = np.array([[1.0, -50.0, 0.0], [1.0, 50.0, 0.0], [1.0, 50.0, 100.0], [1.0, -50.0, 100.0]])
-    e = illuminance(AreaLight(panel, 1000.0), np.array([[1.0 + 1e-9, 0.0, 0.0]]), np.array([[0.0, 0.0, 1.0]]))
+    e = AreaLight(panel, 1000.0).illuminance(np.array([[1.0 + 1e-9, 0.0, 0.0]]), np.array([[0.0, 0.0, 1.0]]))
     np.testing.assert_allclose(e, np.pi * 1000.0 / 2.0, rtol=1e-3)
 
 
 def test_receivers_in_the_source_plane_get_nothing():
     name, v, pts, nrm = bench._grazing_cases()[2]
-    e = np.asarray(illuminance(AreaLight(v, 1000.0), pts[:1], nrm[:1]))
+    e = np.asarray(AreaLight(v, 1000.0).illuminance(pts[:1], nrm[:1]))
     assert e[0] == 0.0
 
 
@@ -297,7 +296,7 @@ def test_panel_cutting_a_desk_top_plane_in_the_room():
     d["light"] = [{"type": "area", "vertices": v.tolist(), "luminance": 1000.0}]
     r = evaluate(prepare(scene_from_dict(d), width=W))
     _finite(r)
-    np.testing.assert_allclose(r.sensor_direct[3:], illuminance(AreaLight(v, 1000.0), pts, nrm), rtol=1e-9)
+    np.testing.assert_allclose(r.sensor_direct[3:], AreaLight(v, 1000.0).illuminance(pts, nrm), rtol=1e-9)
 
 
 def test_panel_standing_on_the_floor_is_bounded():

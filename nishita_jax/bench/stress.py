@@ -281,13 +281,12 @@ def _grazing_cases() -> list[tuple[str, NDArray, NDArray, NDArray]]:
 
 def grazing_errors(n: int = 1000) -> dict:
     """Exact unshadowed direct light of grazing and plane-cutting sources against `hemisphere_direct`."""
-    from ..direct import illuminance
     from ..scene import AreaLight
 
     out = {}
     for name, v, pts, nrm in _grazing_cases():
         light = AreaLight(v, 1000.0)
-        exact = np.asarray(illuminance(light, pts, nrm), dtype=np.float64)
+        exact = np.asarray(light.illuminance(pts, nrm), dtype=np.float64)
         quad = hemisphere_direct(v, 1000.0, pts, nrm, n=n)
         out[f"{name}: finite"] = bool(np.all(np.isfinite(exact)))
         scale = max(float(np.max(np.abs(quad))), 1e-300)
