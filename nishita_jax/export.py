@@ -106,6 +106,7 @@ light it gets, an effect of order ``(r/d)^2`` on the other points, 1e-8 at
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 import re
@@ -121,14 +122,8 @@ from ._tolerance import TOL
 from ._types import Float, NDArray
 from .errors import ArgumentError, ExportError, InternalError, PeerMissingError, UsageError
 from .geometry import plane_basis, polygon_normal
-from .scene import (
-    AreaLight,
-    IESPointLight,
-    LinearLight,
-    PointLight,
-    PolyhedronLight,
-    Scene,
-)
+from .lights import AreaLight, IESPointLight, Light, LinearLight, PointLight, PolyhedronLight
+from .scene import Scene
 
 __all__ = [
     "RADIANCE_EFFICACY",
@@ -136,6 +131,12 @@ __all__ = [
     "sensor_targets",
     "export_radiance",
     "export_mitsuba",
+    "RadianceSources",
+    "RadianceLight",
+    "radiance_light",
+    "MitsubaSources",
+    "MitsubaLight",
+    "mitsuba_light",
     "run_radiance",
     "run_mitsuba",
     "cmd_export",
@@ -388,6 +389,114 @@ rcalc -e '$1=179*(0.265*$1+0.670*$2+0.065*$3)' irradiance.txt > lux.txt
 """
 
 
+@dataclasses.dataclass(frozen=True)
+class RadianceSources:
+    """How `export_radiance` writes its sources (what each `radiance_light` needs).
+
+    scene:        the scene (for the folder an IES light's file is named from)
+    modifier:     "illum" or "light" (see `export_radiance`)
+    radius:       m, of the spheres and tubes standing in for point and linear sources
+    tube_sides:   0 (a cylinder) or the sides of the prism standing in for a tube
+    source_split: each parallelogram source or face is cut into this squared pieces
+    """
+
+    scene: Scene
+    modifier: str
+    radius: float
+    tube_sides: int
+    source_split: int
+
+
+@dataclasses.dataclass(frozen=True)
+class RadianceLight:
+    """One source in Radiance: its text in ``scene.rad``.
+
+    ies:     for an IES source, (the file, its name in the export folder), to copy
+    ies2rad: for an IES source, its line in ``run.sh``
+    """
+
+    text: str
+    ies: tuple[str, str] | None = None
+    ies2rad: str = ""
+
+
+@functools.singledispatch
+def radiance_light(light: Light, index: int, options: RadianceSources) -> RadianceLight:
+    """Light `index` of the scene in Radiance: one registration per light class.
+
+    An unregistered class is refused with an `ExportError` naming it.
+    """
+    raise ExportError(f"light[{index}]: the Radiance export has no stand-in for a {type(light).__name__}")
+
+
+def _rad_source(index: int, note: str, value: float, shapes: list[str], options: RadianceSources) -> RadianceLight:
+    head = f"# light[{index}]: {note}\n" + _rad_primitive("void", options.modifier, f"source{index}", [value] * 3)
+    return RadianceLight(head + "".join(shapes) + "\n")
+
+
+@radiance_light.register
+def _(light: PointLight, index: int, options: RadianceSources) -> RadianceLight:
+    r = options.radius
+    value = light.intensity / (np.pi * r**2) / RADIANCE_EFFICACY
+    shapes = [_rad_primitive(f"source{index}", "sphere", f"light{index}", [*light.position, r])]
+    return _rad_source(index, f"point source of {_num(light.intensity)} cd", value, shapes, options)
+
+
+@radiance_light.register
+def _(light: LinearLight, index: int, options: RadianceSources) -> RadianceLight:
+    mod, r, sides = f"source{index}", options.radius, options.tube_sides
+    if sides == 0:
+        value = light.intensity / (2.0 * r) / RADIANCE_EFFICACY
+        shapes = [_rad_primitive(mod, "cylinder", f"light{index}", [*light.start, *light.end, r])]
+    else:
+        faces = _prism(light.start, light.end, r, sides)
+        perimeter = 2.0 * sides * r * math.sin(math.pi / sides)
+        value = math.pi * light.intensity / perimeter / RADIANCE_EFFICACY
+        shapes = [_rad_polygon(mod, f"light{index}_s{i}", f) for i, f in enumerate(faces)]
+    return _rad_source(index, f"linear source of {_num(light.intensity)} cd/m", value, shapes, options)
+
+
+@radiance_light.register
+def _(light: AreaLight, index: int, options: RadianceSources) -> RadianceLight:
+    pieces = _split(light.vertices, options.source_split)
+    shapes = [
+        _rad_polygon(f"source{index}", f"light{index}" + (f"_p{i}" if len(pieces) > 1 else ""), p) for i, p in enumerate(pieces)
+    ]
+    note = f"area source of {_num(light.luminance)} cd/m2"
+    return _rad_source(index, note, light.luminance / RADIANCE_EFFICACY, shapes, options)
+
+
+@radiance_light.register
+def _(light: PolyhedronLight, index: int, options: RadianceSources) -> RadianceLight:
+    poly = light.polyhedron
+    shapes = [
+        _rad_polygon(f"source{index}", f"light{index}_f{i}_p{j}", p)
+        for i in range(len(poly.faces))
+        for j, p in enumerate(_split(poly.face_polygon(i), options.source_split))
+    ]
+    note = f"polyhedron source of {_num(light.luminance)} cd/m2"
+    return _rad_source(index, note, light.luminance / RADIANCE_EFFICACY, shapes, options)
+
+
+@radiance_light.register
+def _(light: IESPointLight, index: int, options: RadianceSources) -> RadianceLight:
+    """Through ies2rad (run by ``run.sh``): an illum sphere carrying the candela table, moved into place."""
+    src = _ies_file(options.scene, light)
+    ies_name = f"lamp{index}.ies"
+    ph = light.photometry
+    p_factor = float(ph.ballast_lamp_factor) if _ies_version(src) < 1995 else 1.0
+    applied = float(ph.multiplier) * float(ph.ballast_factor) * p_factor
+    mult = light.scale / applied if applied != 0.0 else 0.0
+    r_ies = max(options.radius, _IES2RAD_MIN_RADIUS)
+    line = f"ies2rad -t default -c 1 1 1 -dm -i {_num(r_ies)} -m {_num(mult)} -o ./lamp{index} {ies_name}\n"
+    a, b, c = _xform_angles(_ies_rotation(light))
+    text = (
+        f"# light[{index}]: IES {light.path}, through ies2rad (run.sh)\n"
+        f"!xform -rx {_num(a)} -ry {_num(b)} -rz {_num(c)} -t {_vec(light.position)} lamp{index}.rad\n\n"
+    )
+    return RadianceLight(text, (src, ies_name), line)
+
+
 def export_radiance(
     scene: Scene,
     folder: str | os.PathLike,
@@ -442,56 +551,15 @@ def export_radiance(
 
     written: dict[str, str] = {}
     ies_lines = []
+    sources_as = RadianceSources(scene, sources, radius, tube_sides, source_split)
     for k, light in enumerate(scene.lights):
-        mod = f"source{k}"
-        if isinstance(light, IESPointLight):
-            src = _ies_file(scene, light)
-            ies_name = f"lamp{k}.ies"
+        part = radiance_light(light, k, sources_as)
+        if part.ies is not None:
+            src, ies_name = part.ies
             shutil.copyfile(src, os.path.join(folder, ies_name))
             written[f"ies{k}"] = os.path.join(folder, ies_name)
-            ph = light.photometry
-            p_factor = float(ph.ballast_lamp_factor) if _ies_version(src) < 1995 else 1.0  # type: ignore[attr-defined]
-            applied = float(ph.multiplier) * float(ph.ballast_factor) * p_factor  # type: ignore[attr-defined]
-            mult = light.scale / applied if applied != 0.0 else 0.0
-            r_ies = max(radius, _IES2RAD_MIN_RADIUS)
-            ies_lines.append(f"ies2rad -t default -c 1 1 1 -dm -i {_num(r_ies)} -m {_num(mult)} -o ./lamp{k} {ies_name}\n")
-            a, b, c = _xform_angles(_ies_rotation(light))
-            out.append(f"# light[{k}]: IES {light.path}, through ies2rad (run.sh)\n")
-            out.append(f"!xform -rx {_num(a)} -ry {_num(b)} -rz {_num(c)} -t {_vec(light.position)} lamp{k}.rad\n\n")
-            continue
-        if isinstance(light, PointLight):
-            value = light.intensity / (np.pi * radius**2) / RADIANCE_EFFICACY
-            shapes = [_rad_primitive(mod, "sphere", f"light{k}", [*light.position, radius])]
-            note = f"point source of {_num(light.intensity)} cd"
-        elif isinstance(light, LinearLight):
-            if tube_sides == 0:
-                value = light.intensity / (2.0 * radius) / RADIANCE_EFFICACY
-                shapes = [_rad_primitive(mod, "cylinder", f"light{k}", [*light.start, *light.end, radius])]
-            else:
-                faces = _prism(light.start, light.end, radius, tube_sides)
-                perimeter = 2.0 * tube_sides * radius * math.sin(math.pi / tube_sides)
-                value = math.pi * light.intensity / perimeter / RADIANCE_EFFICACY
-                shapes = [_rad_polygon(mod, f"light{k}_s{i}", f) for i, f in enumerate(faces)]
-            note = f"linear source of {_num(light.intensity)} cd/m"
-        elif isinstance(light, AreaLight):
-            value = light.luminance / RADIANCE_EFFICACY
-            pieces = _split(light.vertices, source_split)
-            shapes = [_rad_polygon(mod, f"light{k}" + (f"_p{i}" if len(pieces) > 1 else ""), p) for i, p in enumerate(pieces)]
-            note = f"area source of {_num(light.luminance)} cd/m2"
-        elif isinstance(light, PolyhedronLight):
-            value = light.luminance / RADIANCE_EFFICACY
-            poly = light.polyhedron
-            shapes = [
-                _rad_polygon(mod, f"light{k}_f{i}_p{j}", p)
-                for i in range(len(poly.faces))
-                for j, p in enumerate(_split(poly.face_polygon(i), source_split))
-            ]
-            note = f"polyhedron source of {_num(light.luminance)} cd/m2"
-        else:  # pragma: no cover - the scene types are closed
-            raise ArgumentError(f"light[{k}]: unknown source type {type(light).__name__}")
-        out.append(f"# light[{k}]: {note}\n" + _rad_primitive("void", sources, mod, [value] * 3))
-        out.extend(shapes)
-        out.append("\n")
+            ies_lines.append(part.ies2rad)
+        out.append(part.text)
 
     written["scene"] = os.path.join(folder, "scene.rad")
     with open(written["scene"], "w") as fh:
@@ -575,6 +643,80 @@ def _xml_point(name: str, p) -> str:
     return f'<point name="{name}" x="{x}" y="{y}" z="{z}"/>'
 
 
+@dataclasses.dataclass(frozen=True)
+class MitsubaSources:
+    """How `export_mitsuba` writes its sources: the scene's length scale (m) and the meshes' folder."""
+
+    scale: float
+    mesh_dir: str
+
+
+@dataclasses.dataclass(frozen=True)
+class MitsubaLight:
+    """One source in Mitsuba 3: its XML, and the OBJ meshes it names (path relative to the XML -> polygons)."""
+
+    xml: str
+    meshes: dict[str, list[NDArray]] = dataclasses.field(default_factory=dict)
+
+
+@functools.singledispatch
+def mitsuba_light(light: Light, index: int, options: MitsubaSources) -> MitsubaLight:
+    """Light `index` of the scene in Mitsuba 3: one registration per light class.
+
+    An unregistered class is refused with an `ExportError` naming it.
+    """
+    raise ExportError(f"light[{index}]: the Mitsuba export has no emitter for a {type(light).__name__}")
+
+
+@mitsuba_light.register
+def _(light: PointLight, index: int, options: MitsubaSources) -> MitsubaLight:
+    return MitsubaLight(
+        f'  <emitter type="point">{_xml_point("position", light.position)}<rgb name="intensity" value="{_rgb(light.intensity)}"/></emitter>'
+    )
+
+
+@mitsuba_light.register
+def _(light: IESPointLight, index: int, options: MitsubaSources) -> MitsubaLight:
+    raise ExportError(f"light[{index}]: Mitsuba 3 has no goniometric (IES) point emitter; export the scene to Radiance instead")
+
+
+@mitsuba_light.register
+def _(light: LinearLight, index: int, options: MitsubaSources) -> MitsubaLight:
+    r = _MITSUBA_TUBE_RADIUS * options.scale
+    return MitsubaLight(
+        f'  <shape type="cylinder">{_xml_point("p0", light.start)}{_xml_point("p1", light.end)}'
+        f'<float name="radius" value="{_num(r)}"/><bsdf type="null"/>'
+        f'<emitter type="area"><rgb name="radiance" value="{_rgb(light.intensity / (2.0 * r))}"/></emitter></shape>'
+    )
+
+
+def _mitsuba_emitting(index: int, polys: list[NDArray], luminance: float, options: MitsubaSources) -> MitsubaLight:
+    """Polygons of one luminance, as one OBJ shape with a null BSDF and an area emitter."""
+    rel = f"{options.mesh_dir}/light{index}.obj"
+    xml = (
+        f'  <shape type="obj"><string name="filename" value={saxutils.quoteattr(rel)}/><boolean name="face_normals" value="true"/><bsdf type="null"/>'
+        f'<emitter type="area"><rgb name="radiance" value="{_rgb(luminance)}"/></emitter></shape>'
+    )
+    return MitsubaLight(xml, {rel: polys})
+
+
+def _write_meshes(folder: str, meshes: dict[str, list[NDArray]]) -> None:
+    for rel, polys in meshes.items():
+        with open(os.path.join(folder, rel), "w") as fh:
+            fh.write(_obj(polys))
+
+
+@mitsuba_light.register
+def _(light: AreaLight, index: int, options: MitsubaSources) -> MitsubaLight:
+    return _mitsuba_emitting(index, [np.asarray(light.vertices, dtype=np.float64)], light.luminance, options)
+
+
+@mitsuba_light.register
+def _(light: PolyhedronLight, index: int, options: MitsubaSources) -> MitsubaLight:
+    polys = [light.polyhedron.face_polygon(i) for i in range(len(light.polyhedron.faces))]
+    return _mitsuba_emitting(index, polys, light.luminance, options)
+
+
 def export_mitsuba(
     scene: Scene,
     path: str | os.PathLike,
@@ -594,13 +736,12 @@ def export_mitsuba(
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
         raise UsageError(f"{path}: the folder {folder} does not exist")
-    for k, light in enumerate(scene.lights):
-        if isinstance(light, IESPointLight):
-            raise ExportError(f"light[{k}]: Mitsuba 3 has no goniometric (IES) point emitter; export the scene to Radiance instead")
     stem = os.path.splitext(os.path.basename(path))[0]
     mesh_dir = f"{stem}_meshes"
-    os.makedirs(os.path.join(folder, mesh_dir), exist_ok=True)
     scale = scene.length_scale
+    # every source first: one that Mitsuba cannot model is refused before anything is written
+    sources = [mitsuba_light(light, k, MitsubaSources(scale, mesh_dir)) for k, light in enumerate(scene.lights)]
+    os.makedirs(os.path.join(folder, mesh_dir), exist_ok=True)
     names, points, normals = sensor_targets(scene)
     mats = _material_ids(scene)
     esc = saxutils.quoteattr
@@ -629,30 +770,9 @@ def export_mitsuba(
         rel = write_obj(f"{owner}_{mats[m]}", polys)
         x.append(f'  <shape type="obj"><string name="filename" value={esc(rel)}/><boolean name="face_normals" value="true"/><ref id="{mats[m]}"/></shape>')
 
-    for k, light in enumerate(scene.lights):
-        if isinstance(light, PointLight):
-            x.append(f'  <emitter type="point">{_xml_point("position", light.position)}<rgb name="intensity" value="{_rgb(light.intensity)}"/></emitter>')
-            continue
-        if isinstance(light, LinearLight):
-            r = _MITSUBA_TUBE_RADIUS * scale
-            x.append(
-                f'  <shape type="cylinder">{_xml_point("p0", light.start)}{_xml_point("p1", light.end)}'
-                f'<float name="radius" value="{_num(r)}"/><bsdf type="null"/>'
-                f'<emitter type="area"><rgb name="radiance" value="{_rgb(light.intensity / (2.0 * r))}"/></emitter></shape>'
-            )
-            continue
-        if isinstance(light, AreaLight):
-            polys, lum = [np.asarray(light.vertices, dtype=np.float64)], light.luminance
-        elif isinstance(light, PolyhedronLight):
-            polys = [light.polyhedron.face_polygon(i) for i in range(len(light.polyhedron.faces))]
-            lum = light.luminance
-        else:  # pragma: no cover - the scene types are closed
-            raise ArgumentError(f"light[{k}]: unknown source type {type(light).__name__}")
-        rel = write_obj(f"light{k}", polys)
-        x.append(
-            f'  <shape type="obj"><string name="filename" value={esc(rel)}/><boolean name="face_normals" value="true"/><bsdf type="null"/>'
-            f'<emitter type="area"><rgb name="radiance" value="{_rgb(lum)}"/></emitter></shape>'
-        )
+    for source in sources:
+        _write_meshes(folder, source.meshes)
+        x.append(source.xml)
 
     r_card = _MITSUBA_CARD_RADIUS * scale
     for t, (name, p, n) in enumerate(zip(names, points, normals)):

@@ -1,7 +1,8 @@
 """The light protocol: every source kind answers every question, the same way.
 
 One instance of each class is crossed with each question of `Light`; the
-scene reader and a light built in Python are held to the same rules.
+scene reader and a light built in Python are held to the same rules; the
+exporters know every kind and refuse one they do not know.
 """
 
 from __future__ import annotations
@@ -14,9 +15,10 @@ import pytest
 
 import nishita_jax
 import nishita_jax.scene
+from nishita_jax import export
 from nishita_jax._tolerance import TOL
 from nishita_jax.direct import point_illuminance, polygon_illuminance, polyhedron_illuminance, segment_illuminance
-from nishita_jax.errors import ArgumentError, SceneError
+from nishita_jax.errors import ArgumentError, ExportError, SceneError
 from nishita_jax.geometry import box_polyhedron
 from nishita_jax.ies import Photometry, ies_candela_toward, load_ies
 from nishita_jax.lights import (
@@ -31,6 +33,7 @@ from nishita_jax.lights import (
     direct_illuminance,
     light_types,
 )
+from nishita_jax.scene import Scene
 from nishita_jax.scenefile import scene_from_dict, scene_to_dict
 from nishita_jax.shadows import Shadowed
 
@@ -260,6 +263,53 @@ def test_direct_illuminance_refuses_what_is_not_a_light(rng):
     p, n = _receivers(rng, 3)
     with pytest.raises(ArgumentError, match="light 1 is a dict, not a scene light"):
         direct_illuminance(p, n, [LIGHTS["point"], LIGHTS["point"].to_dict()], [], length_scale=SCALE)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Laser(Light):
+    """A kind no exporter knows (not registered with the reader either)."""
+
+    position: np.ndarray
+
+    def flux(self):
+        return 1.0
+
+    def bounds(self):
+        return np.stack([self.position, self.position])
+
+    def illuminance(self, points, normals):
+        return np.zeros(len(points))
+
+    def shadowed(self, points, normals, free, *, occluders, owner, length_scale):
+        return Shadowed.unoccluded(free)
+
+    def to_dict(self):
+        return {"type": "laser"}
+
+    @classmethod
+    def read(cls, table):
+        raise table.err("type", "no lasers")
+
+
+def test_a_new_kind_is_a_class_and_one_registration_per_exporter(tmp_path, rng):
+    for kind in {type(light) for light in LIGHTS.values()}:
+        assert kind in export.radiance_light.registry and kind in export.mitsuba_light.registry
+    laser = _Laser(np.array([1.0, 1.0, 1.0]))
+    p, n = _receivers(rng, 4)
+    assert direct_illuminance(p, n, [laser], [box_polyhedron(np.zeros(3), np.ones(3) * 0.1)], length_scale=SCALE).total.sum() == 0.0
+    scene = Scene(materials={}, lights=(laser,))
+    with pytest.raises(ExportError, match=r"light\[0\]: .*_Laser"):
+        export.export_radiance(scene, tmp_path)
+    with pytest.raises(ExportError, match=r"light\[0\]: .*_Laser"):
+        export.export_mitsuba(scene, tmp_path / "s.xml")
+    assert not (tmp_path / "s_meshes").exists()  # refused before anything is written
+
+
+def test_mitsuba_refuses_an_ies_light_before_writing(tmp_path):
+    scene = scene_from_dict({"light": [LIGHTS["ies"].to_dict()]}, base_dir=EXAMPLES)
+    with pytest.raises(ExportError, match=r"light\[0\]: Mitsuba 3 has no goniometric"):
+        export.export_mitsuba(scene, tmp_path / "s.xml")
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_scene_dict_of_every_kind():
