@@ -48,6 +48,7 @@ from ._tolerance import TOL
 from ._types import Float, Int, NDArray
 from .errors import ArgumentError
 from .geometry import in_convex_polygon, polygon_normal, ray_polyhedron_hits
+from .lights import Light
 from .scene import Camera, Scene, Surface
 
 __all__ = [
@@ -385,7 +386,7 @@ def interpolate_indirect(
 
 
 def emitted_luminance(
-    lights: Sequence[Any],
+    lights: Sequence[Light],
     origins: Float[NDArray, "N 3"],
     directions: Float[NDArray, "N 3"],
     t_surface: Float[NDArray, " N"],
@@ -394,35 +395,20 @@ def emitted_luminance(
 ) -> Float[NDArray, " N"]:
     """Luminance (cd/m²) of the sources the rays see before (or flush with) the surface they hit.
 
-    An area source is seen from its emitting side, a polyhedron source on
-    the face the ray enters; point and linear sources have no area and are
-    never seen.  A source flush with a surface (a luminaire in the ceiling)
-    is seen in front of it.  Where none is seen: 0.
+    Each light says what the rays see of it (`Light.seen`): an area source is
+    seen from its emitting side, a polyhedron source on the face the ray
+    enters; point and linear sources have no area and are never seen.  A
+    source flush with a surface (a luminaire in the ceiling) is seen in front
+    of it.  Where none is seen: 0.
     """
-    from .scene import AreaLight, PolyhedronLight
-
     origins = np.asarray(origins, dtype=np.float64)
     directions = np.asarray(directions, dtype=np.float64)
     out = np.zeros(len(origins))
-    nearest = np.asarray(t_surface, dtype=np.float64) * (1.0 + 1e-9) + TOL.on_surface * length_scale
+    nearest = np.asarray(t_surface, dtype=np.float64) * (1.0 + TOL.flush) + TOL.on_surface * length_scale
     for light in lights:
-        if isinstance(light, AreaLight):
-            v = np.asarray(light.vertices, dtype=np.float64)
-            n = light.normal
-            den = directions @ n
-            facing = den < 0.0  # the ray meets the emitting (counter-clockwise) side
-            t = np.where(facing, ((v[0] - origins) @ n) / np.where(facing, den, -1.0), np.inf)
-            ahead = np.flatnonzero(facing & (t > 0.0) & (t <= nearest))
-            inside = in_convex_polygon(origins[ahead] + t[ahead, None] * directions[ahead], v, TOL.on_surface * length_scale)
-            seen, t_seen = ahead[inside], t[ahead[inside]]
-        elif isinstance(light, PolyhedronLight):
-            t, _ = ray_polyhedron_hits(light.polyhedron.planes, origins, directions, from_inside=False)
-            seen = np.flatnonzero((t > 0.0) & (t <= nearest))
-            t_seen = t[seen]
-        else:
-            continue
-        out[seen] = float(light.luminance)
-        nearest[seen] = t_seen  # a nearer source hides a farther one
+        seen = light.seen(origins, directions, nearest, length_scale=length_scale)
+        out[seen.rows] = seen.luminance
+        nearest[seen.rows] = seen.t  # a nearer source hides a farther one
     return out
 
 
