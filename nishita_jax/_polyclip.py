@@ -4,16 +4,23 @@ Many polygons are clipped at once, one plane each: the source polygon against
 the horizon of each receiving point (the correction to the paper's eq. (14):
 only the part of a source above a point's tangent plane lights it), against
 the planes of shadow volumes (paper appendix, Fig. 6), mesh cells against
-faces.  Polygons of different lengths share one padded array:
+faces, and (in 2-D, in a face's own coordinates) the mesh's cells against
+patches and solids' footprints.  Polygons of different lengths share one
+padded array:
 
-* ``poly``  (N, m, 3): polygon k is ``poly[k, :count[k]]``, vertices in order;
+* ``poly``  (N, m, d), d = 3 or 2: polygon k is ``poly[k, :count[k]]``,
+  vertices in order;
 * ``count`` (N,) int: its number of vertices, 0 for an empty polygon.
 
 Slots past ``count[k]`` hold a copy of the first vertex (or zeros when the
 polygon is empty), never NaN, so that any arithmetic on the whole array stays
-finite.  The clipping is Sutherland-Hodgman with the loop over the m vertex
-slots and every polygon handled at once; a convex polygon cut by one plane
-gains at most one vertex, so the output has m + 1 slots.
+finite (and sums over all slots with wrap-around, such as a shoelace area,
+are exact).  The clipping is Sutherland-Hodgman with the loop over the m
+vertex slots and every polygon handled at once; a convex polygon cut by one
+plane gains at most one vertex, so the output has m + 1 slots.  Its core,
+`clip_by_values`, sees only each vertex's signed value on the plane, so one
+implementation serves planes in 3-D (`clip_halfspace`), lines in 2-D
+(`clip_halfplane`) and single polygons (`nishita_jax.geometry.clip_polygon`).
 """
 
 from __future__ import annotations
@@ -26,18 +33,20 @@ from .errors import ArgumentError
 __all__ = [
     "pad_polygons",
     "padded_edges",
+    "clip_by_values",
     "clip_halfspace",
     "clip_halfspaces",
+    "clip_halfplane",
     "polygon_area_batch",
     "polygon_normal_batch",
 ]
 
 
-def _check(poly: NDArray, count: NDArray) -> tuple[NDArray, NDArray]:
+def _check(poly: NDArray, count: NDArray, dim: int = 3) -> tuple[NDArray, NDArray]:
     poly = np.asarray(poly, dtype=np.float64)
     count = np.asarray(count)
-    if poly.ndim != 3 or poly.shape[2] != 3:
-        raise ArgumentError(f"padded polygons must have shape (N, m, 3), got {poly.shape}")
+    if poly.ndim != 3 or poly.shape[2] != dim:
+        raise ArgumentError(f"padded polygons must have shape (N, m, {dim}), got {poly.shape}")
     if count.shape != poly.shape[:1]:
         raise ArgumentError(f"count must have shape ({poly.shape[0]},), got {count.shape}")
     if not np.issubdtype(count.dtype, np.integer):
@@ -48,14 +57,15 @@ def _check(poly: NDArray, count: NDArray) -> tuple[NDArray, NDArray]:
 
 
 def pad_polygons(
-    polygons: list[Float[NDArray, "m_k 3"]], slots: int | None = None
-) -> tuple[Float[NDArray, "N m 3"], Int[NDArray, " N"]]:
-    """Stack polygons of different lengths into the padded form."""
+    polygons: list[Float[NDArray, "m_k d"]], slots: int | None = None
+) -> tuple[Float[NDArray, "N m d"], Int[NDArray, " N"]]:
+    """Stack polygons of different lengths (all (m_k, 3), or all (m_k, 2)) into the padded form."""
     m = max([len(p) for p in polygons] + [0]) if slots is None else int(slots)
-    out = np.zeros((len(polygons), max(m, 1), 3))
+    dim = np.shape(polygons[0])[-1] if len(polygons) and np.ndim(polygons[0]) == 2 else 3
+    out = np.zeros((len(polygons), max(m, 1), dim))
     count = np.zeros(len(polygons), dtype=np.int64)
     for k, p in enumerate(polygons):
-        p = np.asarray(p, dtype=np.float64).reshape(-1, 3)
+        p = np.asarray(p, dtype=np.float64).reshape(-1, dim)
         if len(p) > m:
             raise ArgumentError(f"polygon {k} has {len(p)} vertices, more than the {m} slots")
         if len(p):
@@ -101,10 +111,30 @@ def clip_halfspace(
     is empty: count 0.
     """
     poly, count = _check(poly, count)
-    n, m, _ = poly.shape
-    plane = np.broadcast_to(np.asarray(plane, dtype=np.float64), (n, 4))
-    used = np.arange(m)[None, :] < count[:, None]
+    plane = np.broadcast_to(np.asarray(plane, dtype=np.float64), (poly.shape[0], 4))
     s = np.einsum("nmk,nk->nm", poly, plane[:, :3]) + plane[:, 3:4]
+    return _clip_where_cut(poly, count, s)
+
+
+def clip_halfplane(
+    poly: Float[NDArray, "N m 2"], count: Int[NDArray, " N"], line: Float[NDArray, "N 3"]
+) -> tuple[Float[NDArray, "N m+1 2"], Int[NDArray, " N"]]:
+    """The 2-D `clip_halfspace`: keep the part of each polygon where line[0] x + line[1] y + line[2] <= 0.
+
+    poly (N, m, 2) float padded convex polygons, count (N,) int, line (N, 3)
+    float (or (3,), broadcast).  Returns (N, m + 1, 2) padded polygons and
+    (N,) counts, with the same rules as `clip_halfspace`.
+    """
+    poly, count = _check(poly, count, dim=2)
+    line = np.broadcast_to(np.asarray(line, dtype=np.float64), (poly.shape[0], 3))
+    s = poly[..., 0] * line[:, :1] + poly[..., 1] * line[:, 1:2] + line[:, 2:3]
+    return _clip_where_cut(poly, count, s)
+
+
+def _clip_where_cut(poly: NDArray, count: NDArray, s: NDArray) -> tuple[NDArray, NDArray]:
+    """`clip_by_values` for the polygons the plane cuts; the others are kept or emptied whole."""
+    n, m, _ = poly.shape
+    used = np.arange(m)[None, :] < count[:, None]
     any_in = np.any(used & (s <= 0.0), axis=1)
     any_out = np.any(used & (s > 0.0), axis=1)
     # most polygons lie wholly on one side (a source above a point's horizon):
@@ -113,16 +143,40 @@ def clip_halfspace(
     out = np.concatenate([poly, poly[:, :1]], axis=1)
     cut = np.flatnonzero(any_in & any_out)
     if len(cut):
-        out[cut], new_count[cut] = _sutherland_hodgman(poly[cut], count[cut], s[cut])
-    slot = np.arange(m + 1)
-    filler = np.where((new_count > 0)[:, None], out[:, 0], 0.0)
-    out = np.where((slot[None, :] < new_count[:, None])[..., None], out, filler[:, None, :])
-    return out, new_count
+        out[cut], new_count[cut] = clip_by_values(poly[cut], count[cut], s[cut])
+    return _pad(out, new_count), new_count
 
 
-def _sutherland_hodgman(poly: NDArray, count: NDArray, s: NDArray) -> tuple[NDArray, NDArray]:
-    """Clip to s <= 0, s the plane's value at each vertex; (n, m+1, 3) and counts."""
-    n, m, _ = poly.shape
+def _pad(out: NDArray, count: NDArray) -> NDArray:
+    # slots past count repeat vertex 0 (zeros for an empty polygon): the module's convention
+    slot = np.arange(out.shape[1])
+    filler = np.where((count > 0)[:, None], out[:, 0], 0.0)
+    return np.where((slot[None, :] < count[:, None])[..., None], out, filler[:, None, :])
+
+
+def clip_by_values(
+    poly: Float[NDArray, "N m d"], count: Int[NDArray, " N"], s: Float[NDArray, "N m"]
+) -> tuple[Float[NDArray, "N m+1 d"], Int[NDArray, " N"]]:
+    """Sutherland-Hodgman of each padded convex polygon against the half-space s <= 0.
+
+    poly:  (N, m, d) float, padded convex polygons in any dimension d
+    count: (N,) int, vertices used per polygon
+    s:     (N, m) float, the plane's (or line's) signed value at each vertex
+           slot; slots past count are not read
+
+    The clipper needs no more than the value at each vertex: the crossing on
+    edge a -> b is ``a + t (b - a)`` with ``t = s_a / (s_a - s_b)``.  Returns
+    (N, m + 1, d) padded polygons (slots past the count repeat vertex 0) and
+    (N,) counts, 0 where fewer than 3 vertices remain.  Vertices with
+    s <= 0 are kept in order, each followed by the crossing on its outgoing
+    edge where the edge's ends lie strictly on opposite sides.
+    """
+    poly = np.asarray(poly, dtype=np.float64)
+    count = np.asarray(count, dtype=np.int64)
+    s = np.asarray(s, dtype=np.float64)
+    if poly.ndim != 3 or count.shape != poly.shape[:1] or s.shape != poly.shape[:2]:
+        raise ArgumentError(f"clip_by_values: poly (N, m, d), count (N,) and s (N, m) do not fit: {poly.shape}, {count.shape}, {s.shape}")
+    n, m, d = poly.shape
     idx = np.arange(m)
     used = idx[None, :] < count[:, None]
     nxt = np.where(idx[None, :] + 1 < count[:, None], idx[None, :] + 1, 0)
@@ -134,18 +188,19 @@ def _sutherland_hodgman(poly: NDArray, count: NDArray, s: NDArray) -> tuple[NDAr
     t = np.where(crossing, s / np.where(crossing, s - sq, 1.0), 0.0)
     x = poly + t[..., None] * (q - poly)
 
-    cand = np.stack([poly, x], axis=2).reshape(n, 2 * m, 3)
+    cand = np.stack([poly, x], axis=2).reshape(n, 2 * m, d)
     keep = np.stack([inside, crossing], axis=2).reshape(n, 2 * m)
     pos = np.cumsum(keep, axis=1) - 1
     # dropped candidates all go to one spare slot past the end
     target = np.where(keep, np.minimum(pos, m), m + 1)
-    out = np.zeros((n, m + 2, 3))
+    out = np.zeros((n, m + 2, d))
     rows = np.broadcast_to(np.arange(n)[:, None], target.shape)
     # later writes win, so an (impossible for convex input) overflow beyond
     # m + 1 vertices keeps the first m vertices and the last one
     out[rows, target] = cand
     new_count = np.minimum(keep.sum(axis=1), m + 1)
-    return out[:, : m + 1], np.where(new_count >= 3, new_count, 0)
+    new_count = np.where(new_count >= 3, new_count, 0)
+    return _pad(out[:, : m + 1], new_count), new_count
 
 
 def clip_halfspaces(

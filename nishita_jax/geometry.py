@@ -22,6 +22,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ._polyclip import clip_by_values
 from ._tolerance import TOL
 from ._types import Float, Int, NDArray
 from .errors import GeometryError
@@ -302,23 +303,19 @@ def polygon_is_convex(vertices: Float[NDArray, "m 3"], rel_tol: float = 1e-9) ->
 
 
 def clip_polygon(polygon: Float[NDArray, "m 3"], plane: Float[NDArray, " 4"]) -> Float[NDArray, "k 3"] | None:
-    """The part of a convex polygon with F(plane, x) <= 0 (Sutherland-Hodgman), or None."""
+    """The part of a convex polygon with F(plane, x) <= 0 (Sutherland-Hodgman), or None.
+
+    (m, 3) in, (k, 3) out; the clipping itself is `_polyclip.clip_by_values`,
+    the package's one Sutherland-Hodgman.
+    """
     p = np.asarray(polygon, dtype=np.float64)
     s = p @ plane[:3] + plane[3]
     if np.all(s <= 0.0):
         return p
     if np.all(s >= 0.0):
         return None
-    out = []
-    m = len(p)
-    for i in range(m):
-        j = (i + 1) % m
-        if s[i] <= 0.0:
-            out.append(p[i])
-        if (s[i] < 0.0 < s[j]) or (s[j] < 0.0 < s[i]):
-            t = s[i] / (s[i] - s[j])
-            out.append(p[i] + t * (p[j] - p[i]))
-    return np.array(out) if len(out) >= 3 else None
+    out, count = clip_by_values(p[None], np.array([len(p)]), s[None])
+    return out[0, : count[0]] if count[0] >= 3 else None
 
 
 def points_inside(

@@ -152,3 +152,66 @@ def test_hull_ignores_repeated_points(seed):
     check_polyhedron(twice)
     assert len(twice.vertices) == 8 and len(twice.faces) == 6
     assert twice.volume() == pytest.approx(once.volume(), rel=1e-12)
+
+
+# --------------------------------------------------------------------------
+# the one Sutherland-Hodgman (`_polyclip.clip_by_values`) and its entries
+# --------------------------------------------------------------------------
+
+
+def _reference_clip(poly, plane_values):
+    """Sutherland-Hodgman written out, one polygon, for comparison."""
+    out = []
+    m = len(poly)
+    for i in range(m):
+        j = (i + 1) % m
+        si, sj = plane_values[i], plane_values[j]
+        if si <= 0.0:
+            out.append(poly[i])
+        if (si < 0.0 < sj) or (sj < 0.0 < si):
+            out.append(poly[i] + si / (si - sj) * (poly[j] - poly[i]))
+    return np.array(out) if len(out) >= 3 else None
+
+
+@given(st.integers(0, 2**31 - 1))
+def test_one_clipper_in_2d_and_3d(seed):
+    """clip_halfplane (2-D), clip_halfspace (3-D) and geometry.clip_polygon give the same
+    polygon, vertex for vertex, as a polygon lying in z = 0 is clipped by a vertical plane:
+    the core sees only the plane's values at the vertices (bit for bit given the same
+    values; each entry computes them its own way, so across entries to rounding)."""
+    from nishita_jax._polyclip import clip_by_values, clip_halfplane, clip_halfspace, pad_polygons
+
+    rng = np.random.default_rng(seed)
+    ang = np.sort(rng.uniform(0, 2 * np.pi, rng.integers(3, 9)))
+    poly2 = np.stack([np.cos(ang), np.sin(ang)], axis=1) * rng.uniform(0.1, 5) + rng.uniform(-3, 3, 2)
+    poly3 = np.c_[poly2, np.zeros(len(poly2))]
+    n = rng.normal(size=2)
+    line = np.array([n[0], n[1], rng.uniform(-2, 2)])
+    plane = np.array([n[0], n[1], 0.0, line[2]])
+    want = _reference_clip(poly2, poly2 @ line[:2] + line[2])
+
+    p2, c2 = clip_halfplane(*pad_polygons([poly2]), line)
+    p3, c3 = clip_halfspace(*pad_polygons([poly3]), plane)
+    single = clip_polygon(poly3, plane)
+    assert c2[0] == c3[0] == (0 if want is None else len(want))
+    if want is None:
+        assert single is None and not np.any(p2) and not np.any(p3)
+        return
+    np.testing.assert_allclose(p2[0, : c2[0]], p3[0, : c3[0], :2], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(single, p3[0, : c3[0]], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(p2[0, : c2[0]], want, rtol=0, atol=1e-12)
+    # slots past the count repeat vertex 0 (the padding convention)
+    np.testing.assert_array_equal(p2[0, c2[0]:], np.broadcast_to(p2[0, 0], p2[0, c2[0]:].shape))
+    # the core itself, on the values
+    values = poly2[:, 0] * line[0] + poly2[:, 1] * line[1] + line[2]  # as clip_halfplane computes them
+    v, c = clip_by_values(*pad_polygons([poly2]), values[None])
+    np.testing.assert_array_equal(v[0, : c[0]], p2[0, : c2[0]])
+
+
+def test_clip_by_values_refuses_shapes_that_do_not_fit():
+    from nishita_jax._polyclip import clip_by_values
+    from nishita_jax.errors import ArgumentError
+
+    with pytest.raises(ArgumentError, match="do not fit"):
+        clip_by_values(np.zeros((2, 4, 2)), np.array([4, 4]), np.zeros((2, 3)))
+
