@@ -3,7 +3,8 @@
 Every geometric decision (is this polygon planar, does this point lie on that
 face, how far to lift a ray off a surface) is made relative to a length scale,
 so that a 1 mm model and a 1 km model take the same decisions.  The scale of a
-scene is the diagonal of its bounding box (`Scene.length_scale`).
+scene is the diagonal of the bounding box of its surfaces and light sources
+(`Scene.length_scale`; sensors and grids do not count).
 
 Every tolerance of the package is a field here, with what it decides and
 relative to what; a module that needs a new one adds a field (in the section
@@ -36,6 +37,36 @@ class Tolerance:
     contact: float = 1e-2
 
     # --- scene, mesh and sensors -----------------------------------------
+
+    #: relative to the length scale: a point lies on a face when it is this
+    #: close to the face's plane and inside its polygon (by as much).  It
+    #: decides which faces a patch lies on (`scene.place_patch`, with the
+    #: allowance its own planarity needs), which face a sensor or grid point
+    #: lies on, and which patch a ray's hit point lies in.  Looser than
+    #: `on_surface`: these points are typed by people, to the millimetre.
+    on_face: float = 1e-6
+    #: relative to a polygon's size (its largest vertex distance from the
+    #: vertex mean): a polygon whose area is below (polygon_area * size)^2
+    #: has no area (collinear or coincident vertices).
+    polygon_area: float = 1e-9
+    #: relative to the squared longest edge: a turn of a polygon's boundary
+    #: against its normal smaller than this is straight, not reflex
+    #: (`geometry.polygon_is_convex`); an edge shorter than this times the
+    #: longest is a repeated vertex.
+    convex_turn: float = 1e-9
+    #: hull facets whose unit normals differ by less than this, and whose
+    #: offsets (relative to the points' extent) too, are one face.
+    hull_coplanar: float = 1e-9
+    #: relative to the squared extent of the points: a hull vertex whose two
+    #: face edges have a smaller cross product lies on an edge, not a corner.
+    hull_collinear: float = 1e-12
+    #: relative to the cubed extent of the points: a hull with less volume
+    #: encloses none.
+    hull_volume: float = 1e-12
+    #: relative to |u| |v|: a grid's u x v shorter than this gives it no normal.
+    grid_normal: float = 1e-12
+    #: the sine of the angle below which a camera's up is parallel to its view.
+    camera_up: float = 1e-6
 
     # --- lights, direct light and shadows --------------------------------
 

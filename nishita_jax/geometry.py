@@ -24,7 +24,7 @@ import numpy as np
 
 from ._polyclip import clip_by_values
 from ._tolerance import TOL
-from ._types import Float, Int, NDArray
+from ._types import Bool, Float, Int, NDArray
 from .errors import GeometryError
 
 __all__ = [
@@ -38,6 +38,7 @@ __all__ = [
     "polygon_plane_deviation",
     "polygon_is_convex",
     "clip_polygon",
+    "inside_polygon",
     "points_inside",
     "segments_blocked",
     "plane_basis",
@@ -186,9 +187,9 @@ def hull_polyhedron(points: Float[NDArray, "N 3"]) -> ConvexPolyhedron:
     centre = points.mean(axis=0)
     try:
         hull = ConvexHull((points - centre) / scale)
-    except QhullError as exc:
+    except QhullError:
         raise GeometryError("the points are flat or collinear: they enclose no volume") from None
-    if hull.volume < 1e-12:
+    if hull.volume < TOL.hull_volume:
         raise GeometryError("the points enclose no volume")
     # merge hull facets that share a plane
     eq = hull.equations
@@ -196,7 +197,7 @@ def hull_polyhedron(points: Float[NDArray, "N 3"]) -> ConvexPolyhedron:
     plane_rows: list[np.ndarray] = []
     for s, row in enumerate(eq):
         for k, ref in enumerate(plane_rows):
-            if np.abs(row[:3] @ ref[:3] - 1.0) < 1e-9 and abs(row[3] - ref[3]) < 1e-9:
+            if np.abs(row[:3] @ ref[:3] - 1.0) < TOL.hull_coplanar and abs(row[3] - ref[3]) < TOL.hull_coplanar:
                 faces_of_plane[k].append(s)
                 break
         else:
@@ -223,7 +224,7 @@ def hull_polyhedron(points: Float[NDArray, "N 3"]) -> ConvexPolyhedron:
         m = len(f)
         for i in range(m):
             a, b, c = vertices[f[i - 1]], vertices[f[i]], vertices[f[(i + 1) % m]]
-            if np.linalg.norm(np.cross(b - a, c - b)) > 1e-12 * scale**2:
+            if np.linalg.norm(np.cross(b - a, c - b)) > TOL.hull_collinear * scale**2:
                 keep.append(f[i])
         if len(keep) >= 3:
             clean.append(keep)
@@ -290,7 +291,7 @@ def polygon_plane_deviation(vertices: Float[NDArray, "m 3"]) -> float:
     return float(np.max(np.abs((p - p.mean(axis=0)) @ n)))
 
 
-def polygon_is_convex(vertices: Float[NDArray, "m 3"], rel_tol: float = 1e-9) -> bool:
+def polygon_is_convex(vertices: Float[NDArray, "m 3"], rel_tol: float = TOL.convex_turn) -> bool:
     """True if every turn goes the same way round the Newell normal (no reflex corner)."""
     p = np.asarray(vertices, dtype=np.float64)
     n = polygon_normal(p)
@@ -316,6 +317,24 @@ def clip_polygon(polygon: Float[NDArray, "m 3"], plane: Float[NDArray, " 4"]) ->
         return None
     out, count = clip_by_values(p[None], np.array([len(p)]), s[None])
     return out[0, : count[0]] if count[0] >= 3 else None
+
+
+def inside_polygon(
+    points: Float[NDArray, "N 3"], polygon: Float[NDArray, "m 3"], normal: Float[NDArray, " 3"], tol: float
+) -> Bool[NDArray, " N"]:
+    """(N,) bool: points (near the polygon's plane) inside the closed convex polygon, within tol.
+
+    polygon: (m, 3), counter-clockwise about the unit `normal`; tol in metres,
+    measured in the plane from each edge's line.  The one test of "this point
+    is in that polygon" for patches on faces, targets on faces and ray hits
+    in patches.
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    edges = np.roll(polygon, -1, axis=0) - polygon
+    inward = np.cross(normal, edges)
+    inward /= np.linalg.norm(inward, axis=1, keepdims=True)
+    depth = np.einsum("ek,nek->ne", inward, p[:, None, :] - polygon[None, :, :])
+    return np.all(depth >= -tol, axis=1)
 
 
 def points_inside(

@@ -4,8 +4,22 @@ A `Scene` is what the scene file describes (see ``SCENE_FORMAT.md``): a convex
 room seen from inside, convex solids that block and reflect light, patches
 (windows, doors, boards) with their own material, light sources, sensors,
 grids and a camera.  It is built either by `nishita_jax.load_scene` from TOML,
-which validates every key, or directly from Python, where the same checks run
-in `Scene.__post_init__` via `nishita_jax.scenefile.validate`.
+which validates every key, or directly from Python; either way
+`Scene.__post_init__` checks what the parts hold (materials that exist,
+reflectances in [0, 1), finite arrays, non-zero normals, counts and settings
+in range: the rules of `nishita_jax.rules`, which the reader applies too)
+and refuses a broken part with a `SceneError` naming it (``patch[1].vertices:
+...``, ``sensor[0].normal: ...``).  Light sources validate themselves.
+
+What the scene decides once, for every stage:
+
+* the length scale, the unit of every tolerance (`TOL`): the diagonal of the
+  bounding box of the surfaces and the light sources (`length_scale_of`).
+  Sensors and grids measure the scene without shaping it: a sensor far
+  away changes no tolerance;
+* the global face numbering, room first then the solids (`face_offsets`);
+* the face(s) each patch lies on (`place_patch`), kept as `Patch.faces`: the
+  mesh, the renderer and the exporters read them and never decide again.
 
 Light sources are kept apart from shapes (as in pbrt): each source type is its
 own class with the geometry and photometry it needs, and each answers
@@ -16,13 +30,16 @@ own class with the geometry and photometry it needs, and each answers
 from __future__ import annotations
 
 import dataclasses
-from typing import Literal, Union
+from typing import Literal, Mapping, Sequence, Union
 
 import numpy as np
 
+from . import rules
+from ._polyclip import clip_halfspaces, pad_polygons, polygon_area_batch
+from ._tolerance import TOL
 from ._types import Float, Int, NDArray
 from .errors import SceneError
-from .geometry import ConvexPolyhedron, polygon_area, polygon_normal
+from .geometry import ConvexPolyhedron, inside_polygon, polygon_area, polygon_normal
 
 __all__ = [
     "SceneError",
@@ -41,6 +58,13 @@ __all__ = [
     "SolveSettings",
     "FitSettings",
     "Scene",
+    "face_offsets",
+    "length_scale_of",
+    "place_patch",
+    "check_grid_axes",
+    "MAX_GRID_SIDE",
+    "MAX_GRID_POINTS",
+    "MAX_BOUNCES",
 ]
 
 
@@ -57,13 +81,57 @@ class Surface:
     face_materials: tuple[str, ...]
     is_room: bool = False
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "face_materials", tuple(self.face_materials))
+
+    def check(self, where: str, materials: Mapping[str, float]) -> None:
+        """Refuse (SceneError naming `where`) a face count that does not match, a
+        material without a reflectance, or a polyhedron that is not finite."""
+        n = len(self.polyhedron.faces)
+        if len(self.face_materials) != n:
+            raise SceneError(f"{where}.face_materials: {len(self.face_materials)} materials for {n} faces")
+        for k, name in enumerate(self.face_materials):
+            rules.known_material(rules.string(name, rules.at(f"{where}.face_materials[{k}]")), materials,
+                                 rules.at(f"{where}.face_materials[{k}]"))
+        rules.finite(self.polyhedron.vertices, rules.at(f"{where}.polyhedron.vertices"))
+        rules.finite(self.polyhedron.planes, rules.at(f"{where}.polyhedron.planes"))
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Patch:
-    """A convex polygon lying on a face of the room or of a solid."""
+    """A convex polygon lying on a face of the room or of a solid, with its own material.
+
+    vertices: (m, 3) float64, in either orientation.
+    faces:    the global face ids (`face_offsets`) of the faces it lies on,
+              filled in by the `Scene` that holds it (`place_patch`; a value
+              given here is replaced): first the face that holds all of it
+              (`face`: the one it is drawn on), then every other coplanar face
+              it overlaps, ascending (a rug on the floor also lies on the
+              underside of the desk resting there, and the mesh needs both).
+    """
 
     vertices: Float[NDArray, "m 3"]
     material: str
+    faces: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "vertices", np.asarray(self.vertices, dtype=np.float64))
+        object.__setattr__(self, "faces", tuple(int(g) for g in self.faces))
+
+    @property
+    def face(self) -> int:
+        """The global id of the face that holds the patch."""
+        if not self.faces:
+            raise SceneError("patch: not placed on a face yet (a Scene places its patches)")
+        return self.faces[0]
+
+    def check(self, where: str, materials: Mapping[str, float]) -> None:
+        """Refuse a polygon that is not finite, convex and planar, or an unknown material."""
+        v = rules.finite(self.vertices, rules.at(f"{where}.vertices"))
+        if v.ndim != 2 or v.shape[1] != 3:
+            raise SceneError(f"{where}.vertices: must be an (m, 3) array of points, got shape {v.shape}")
+        rules.polygon(v, rules.at(f"{where}.vertices"))
+        rules.known_material(rules.string(self.material, rules.at(f"{where}.material")), materials, rules.at(f"{where}.material"))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -158,17 +226,64 @@ class PolyhedronLight:
 Light = Union[PointLight, IESPointLight, LinearLight, AreaLight, PolyhedronLight]
 
 
+def _unit(vector: object) -> Float[NDArray, " 3"]:
+    # a normal as the scene keeps it: float64, of unit length unless it is zero
+    # or not finite (those are refused by the check, which can name the part)
+    v = np.asarray(vector, dtype=np.float64)
+    length = np.linalg.norm(v)
+    return v / length if np.isfinite(length) and length > 0.0 else v
+
+
+def _vector(value: object, where: str) -> Float[NDArray, " 3"]:
+    v = rules.finite(value, rules.at(where))
+    if v.shape != (3,):
+        raise SceneError(f"{where}: must be [x, y, z], got shape {v.shape}")
+    return v
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Sensor:
+    """A point and the normal of the surface it measures (normalised when built)."""
+
     name: str
     position: Float[NDArray, " 3"]
     normal: Float[NDArray, " 3"]
     measured: float | None = None
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position", np.asarray(self.position, dtype=np.float64))
+        object.__setattr__(self, "normal", _unit(self.normal))
+        if rules.is_number(self.measured):
+            object.__setattr__(self, "measured", float(self.measured))  # type: ignore[arg-type]
+
+    def check(self, where: str) -> None:
+        """Refuse a position or normal that is not finite, a zero normal, a negative reading."""
+        _vector(self.position, f"{where}.position")
+        rules.nonzero(_vector(self.normal, f"{where}.normal"), rules.at(f"{where}.normal"))
+        if self.measured is not None:
+            rules.number(self.measured, rules.at(f"{where}.measured"), lo=0.0)
+
+
+#: the largest nu or nv of a grid, and the most points one grid may hold.
+MAX_GRID_SIDE = 100_000
+MAX_GRID_POINTS = 10_000_000
+
+
+def check_grid_axes(where: str, nu: object, nv: object, u: object, v: object) -> None:
+    """A grid's counts in [1, MAX_GRID_SIDE] (at most MAX_GRID_POINTS points), and its u
+    (v) finite and, with more than one point along it, not zero."""
+    nu = rules.integer(nu, rules.at(f"{where}.nu"), lo=1, hi=MAX_GRID_SIDE)
+    nv = rules.integer(nv, rules.at(f"{where}.nv"), lo=1, hi=MAX_GRID_SIDE)
+    if nu * nv > MAX_GRID_POINTS:
+        raise SceneError(f"{where}.nu: nu * nv = {nu * nv} points is more than 10 million")
+    for key, n, axis in (("u", nu, u), ("v", nv, v)):
+        if n > 1 and not np.linalg.norm(_vector(axis, f"{where}.{key}")) > 0:
+            raise SceneError(f"{where}.{key}: must not be the zero vector when n{key} > 1")
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Grid:
-    """nu x nv points: point (i, j) = origin + u i/(nu-1) + v j/(nv-1)."""
+    """nu x nv points: point (i, j) = origin + u i/(nu-1) + v j/(nv-1); normal normalised when built."""
 
     name: str
     origin: Float[NDArray, " 3"]
@@ -177,6 +292,18 @@ class Grid:
     nu: int
     nv: int
     normal: Float[NDArray, " 3"]
+
+    def __post_init__(self) -> None:
+        for key in ("origin", "u", "v"):
+            object.__setattr__(self, key, np.asarray(getattr(self, key), dtype=np.float64))
+        object.__setattr__(self, "normal", _unit(self.normal))
+
+    def check(self, where: str) -> None:
+        """Refuse counts out of range, vectors that are not finite, a zero u or v with
+        more than one point along it, a zero normal."""
+        check_grid_axes(where, self.nu, self.nv, self.u, self.v)
+        _vector(self.origin, f"{where}.origin")
+        rules.nonzero(_vector(self.normal, f"{where}.normal"), rules.at(f"{where}.normal"))
 
     def points(self) -> Float[NDArray, "n 3"]:
         """Points with i (along u) fastest, as in the CSV."""
@@ -203,16 +330,43 @@ class Camera:
 
 @dataclasses.dataclass(frozen=True)
 class MeshSettings:
+    """``[mesh]``; a width out of range is refused when built (``mesh.width: ...``)."""
+
     #: W of eq. (10) in metres; None: chosen by the program (`mesh.default_width`)
     width: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.width is not None:
+            object.__setattr__(self, "width", rules.number(self.width, rules.at("mesh.width"), lo=0.0, lo_open=True))
+
+
+#: the most bounces a fixed K may ask for.
+MAX_BOUNCES = 10_000
+METHODS = ("series", "solve")
 
 
 @dataclasses.dataclass(frozen=True)
 class SolveSettings:
+    """``[solve]``; a setting out of range is refused when built (``solve.tol: ...``)."""
+
     bounces: int | Literal["auto"] = "auto"
     tol: float = 1e-3
     method: Literal["series", "solve"] = "series"
     shadows: bool = True
+
+    def __post_init__(self) -> None:
+        if self.bounces != "auto":
+            err = rules.at("solve.bounces")
+            if isinstance(self.bounces, str):
+                raise err(f"must be \"auto\" or an integer (got '{self.bounces}')")
+            if isinstance(self.bounces, bool) or not isinstance(self.bounces, int | np.integer):
+                raise err(f"must be \"auto\" or an integer, not {rules.kind(self.bounces)}")
+            object.__setattr__(self, "bounces", rules.integer(self.bounces, err, lo=0, hi=MAX_BOUNCES))
+        object.__setattr__(self, "tol", rules.number(self.tol, rules.at("solve.tol"), lo=0.0, hi=1.0, lo_open=True, hi_open=True))
+        method = rules.string(self.method, rules.at("solve.method"))
+        if method not in METHODS:
+            raise SceneError(f"solve.method: must be \"series\" or \"solve\" (got '{method}')")
+        object.__setattr__(self, "shadows", rules.boolean(self.shadows, rules.at("solve.shadows")))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -221,8 +375,80 @@ class FitSettings:
     light_scale: bool = False
 
 
+def face_offsets(surfaces: Sequence[Surface]) -> Int[NDArray, " S1"]:
+    """(len(surfaces) + 1,) int64: global face id = offsets[surface] + face.
+
+    The one numbering of faces: the room first (when there is one), then the
+    solids, each in the order of its polyhedron's faces.
+    """
+    counts = [len(s.polyhedron.faces) for s in surfaces]
+    return np.concatenate([[0], np.cumsum(counts, dtype=np.int64)]).astype(np.int64)
+
+
+def length_scale_of(surfaces: Sequence[Surface], lights: Sequence["Light"]) -> float:
+    """The diagonal of the bounding box of the surfaces and light sources: the unit of every tolerance.
+
+    Sensors and grids are left out: they measure the scene and do not shape
+    it, and one far away would loosen every tolerance of the rest (a floor
+    grid point moved by 72 % for a sensor 1,000 km off).  A scene without
+    extent (nothing, or one point source) measures in metres.
+    """
+    boxes = [s.polyhedron.bounds for s in surfaces] + [light.bounds() for light in lights]
+    if not boxes:
+        return 1.0
+    extent = float(np.linalg.norm(np.ptp(np.concatenate(boxes), axis=0)))
+    return extent if extent > 0.0 else 1.0
+
+
+def place_patch(vertices: Float[NDArray, "m 3"], surfaces: Sequence[Surface], length_scale: float) -> tuple[int, ...]:
+    """The global ids of the faces a patch lies on (see `Patch.faces`); () if none holds it.
+
+    A face holds the patch when every vertex lies within ``tol`` of the
+    face's plane and inside its polygon by as much, ``tol`` being
+    ``TOL.on_face`` times the length scale, or twice ``TOL.planar`` times the
+    patch's extent where the patch's own (accepted) planarity needs more.
+    The first face that holds it comes first; then every other face in whose
+    plane the patch lies within ``tol`` and which it overlaps with more than
+    ``TOL.area`` times the squared length scale.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    # a patch is accepted off its own plane by up to TOL.planar times about its
+    # diameter (`rules.polygon`): twice its extent leaves that room on any face
+    tol = max(TOL.planar * 2 * float(np.ptp(v, axis=0).max()), TOL.on_face * length_scale)
+    holder: int | None = None
+    others: list[int] = []
+    offsets = face_offsets(surfaces)
+    for si, surface in enumerate(surfaces):
+        poly = surface.polyhedron
+        near = np.max(np.abs(v @ poly.planes[:, :3].T + poly.planes[:, 3]), axis=0) <= tol
+        for k in np.flatnonzero(near):
+            g = int(offsets[si] + k)
+            face, normal = poly.face_polygon(k), poly.planes[k, :3]
+            if holder is None and np.all(inside_polygon(v, face, normal, tol)):
+                holder = g
+            elif _overlap_area(v, face, normal) > TOL.area * length_scale**2:
+                others.append(g)
+    return () if holder is None else (holder, *sorted(others))
+
+
+def _overlap_area(vertices: Float[NDArray, "m 3"], face: Float[NDArray, "k 3"], normal: Float[NDArray, " 3"]) -> float:
+    # the patch clipped to the prism over the face: one half-space per edge, the inside kept
+    edges = np.roll(face, -1, axis=0) - face
+    outward = np.cross(edges, normal)
+    planes = np.concatenate([outward, -np.einsum("ek,ek->e", outward, face)[:, None]], axis=1)
+    poly, count = pad_polygons([vertices])
+    poly, count = clip_halfspaces(poly, count, planes[None])
+    return float(polygon_area_batch(poly, count)[0])
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Scene:
+    """A room, its solids, patches, lights, sensors, grids, camera and settings.
+
+    Checked when built (see the module docstring); the patches it holds are
+    placed on their faces (`Patch.faces`).
+    """
+
     materials: dict[str, float]
     room: Surface | None = None
     solids: tuple[Surface, ...] = ()
@@ -237,12 +463,57 @@ class Scene:
     name: str = ""
     source_path: str | None = None
 
+    def __post_init__(self) -> None:
+        for key in ("solids", "patches", "sensors", "grids"):
+            object.__setattr__(self, key, tuple(getattr(self, key)))
+        self._check()
+        scale = self.length_scale
+        placed = []
+        for k, patch in enumerate(self.patches):
+            faces = place_patch(patch.vertices, self.surfaces, scale)
+            if not faces:
+                raise SceneError(f"patch[{k}].vertices: the patch lies on no face of the room or of a solid")
+            placed.append(patch if patch.faces == faces else dataclasses.replace(patch, faces=faces))
+        object.__setattr__(self, "patches", tuple(placed))
+
+    def _check(self) -> None:
+        if not isinstance(self.materials, Mapping):
+            raise SceneError(f"materials: must be a table of name = reflectance, not {rules.kind(self.materials)}")
+        for name, value in self.materials.items():
+            rules.reflectance(value, rules.at(f"materials.{name}"))
+        for part, kind in ((self.mesh, MeshSettings), (self.solve, SolveSettings), (self.fit, FitSettings)):
+            if not isinstance(part, kind):
+                raise SceneError(f"{kind.__name__}: the scene's settings must be a {kind.__name__}, not {rules.kind(part)}")
+        if self.room is not None:
+            self.room.check("room", self.materials)
+        for k, solid in enumerate(self.solids):
+            solid.check(f"solid[{k}]", self.materials)
+        for k, patch in enumerate(self.patches):
+            patch.check(f"patch[{k}]", self.materials)
+        for k, sensor in enumerate(self.sensors):
+            sensor.check(f"sensor[{k}]")
+        for k, grid in enumerate(self.grids):
+            grid.check(f"grid[{k}]")
+
     @property
     def surfaces(self) -> tuple[Surface, ...]:
         """The room first (if any), then the solids."""
         return ((self.room,) if self.room is not None else ()) + self.solids
 
+    def face_offsets(self) -> Int[NDArray, " S1"]:
+        """(len(surfaces) + 1,) int64: global face id = offsets[surface] + face (see `face_offsets`)."""
+        return face_offsets(self.surfaces)
+
+    def surface_face(self, global_face: int) -> tuple[int, int]:
+        """(index into `surfaces`, face of that polyhedron) of a global face id."""
+        offsets = self.face_offsets()
+        if not 0 <= global_face < offsets[-1]:
+            raise SceneError(f"face {global_face}: the scene has faces 0 to {int(offsets[-1]) - 1}")
+        s = int(np.searchsorted(offsets, global_face, side="right") - 1)
+        return s, int(global_face - offsets[s])
+
     def bounds(self) -> Float[NDArray, "2 3"]:
+        """The box that holds the surfaces, the lights and the sensors (what `check` shows)."""
         boxes = [s.polyhedron.bounds for s in self.surfaces] + [l.bounds() for l in self.lights]
         boxes += [np.stack([s.position, s.position]) for s in self.sensors]
         if not boxes:
@@ -252,9 +523,9 @@ class Scene:
 
     @property
     def length_scale(self) -> float:
-        """Diagonal of the scene's bounding box: the unit of every tolerance."""
-        lo, hi = self.bounds()
-        return float(max(np.linalg.norm(hi - lo), 1e-300))
+        """The unit of every tolerance: the diagonal of the box of the surfaces and
+        light sources (`length_scale_of`; sensors and grids do not count)."""
+        return length_scale_of(self.surfaces, self.lights)
 
     def with_reflectances(self, reflectance: dict[str, float]) -> "Scene":
         return dataclasses.replace(self, materials={**self.materials, **reflectance})

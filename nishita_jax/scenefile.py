@@ -10,29 +10,28 @@ notebooks can build and edit scenes without files.
 
 Unknown keys are refused too: a misspelt ``luminence`` that silently falls
 back to a default is the worst kind of lighting error.
+
+The reader parses (keys, types, shapes: what only a file can get wrong) and
+builds the parts; what a part must satisfy however it was built (a
+reflectance in [0, 1), a finite point, a non-zero normal, a convex planar
+patch, counts and settings in range) is each part's own check, on the rules
+of `nishita_jax.rules`, which the reader calls as soon as the part is read
+and `Scene.__post_init__` calls again for a scene built in Python.  Which
+faces a patch lies on is decided once, by the `Scene` (`scene.place_patch`).
 """
 
 from __future__ import annotations
 
-import math
 import os
 import tomllib
 from typing import Any, Mapping
 
 import numpy as np
 
+from . import rules
 from ._tolerance import TOL
 from .errors import GeometryError, SceneError
-from .geometry import (
-    BOX_FACE_KEYS,
-    ConvexPolyhedron,
-    box_polyhedron,
-    hull_polyhedron,
-    polygon_area,
-    polygon_is_convex,
-    polygon_normal,
-    polygon_plane_deviation,
-)
+from .geometry import BOX_FACE_KEYS, ConvexPolyhedron, box_polyhedron, hull_polyhedron
 from .scene import (
     AreaLight,
     Camera,
@@ -48,6 +47,7 @@ from .scene import (
     Sensor,
     SolveSettings,
     Surface,
+    check_grid_axes,
 )
 
 __all__ = ["load_scene", "loads_scene", "scene_from_dict", "scene_to_dict", "SceneError"]
@@ -88,7 +88,7 @@ class _Table:
 
     def __init__(self, data: Any, where: str):
         if not isinstance(data, Mapping):
-            raise SceneError(f"{where}: must be a table, not {_kind(data)}")
+            raise SceneError(f"{where}: must be a table, not {rules.kind(data)}")
         self.data = data
         self.where = where
 
@@ -117,7 +117,7 @@ class _Table:
             if default is not None or not required:
                 return default  # type: ignore[return-value]
             raise self.err(key, "missing")
-        return _number(self.data[key], lambda m: self.err(key, m), lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open)
+        return rules.number(self.data[key], lambda m: self.err(key, m), lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open)
 
     def integer(self, key: str, default: int | None = None, *, lo: int | None = None, hi: int | None = None) -> int:
         if key not in self.data:
@@ -125,29 +125,19 @@ class _Table:
                 return default
             raise self.err(key, "missing")
         value = self.data[key]
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.err(key, f"must be an integer, not {_kind(value)}")
-        if lo is not None and value < lo:
-            raise self.err(key, f"must be at least {lo} (got {value})")
-        if hi is not None and value > hi:
-            raise self.err(key, f"must be at most {hi} (got {value})")
-        return value
+        if not isinstance(value, int):  # a TOML float such as 2.0 is not a count
+            raise self.err(key, f"must be an integer, not {rules.kind(value)}")
+        return rules.integer(value, lambda m: self.err(key, m), lo=lo, hi=hi)
 
     def string(self, key: str, default: str | None = None) -> str:
         if key not in self.data:
             if default is not None:
                 return default
             raise self.err(key, "missing")
-        value = self.data[key]
-        if not isinstance(value, str):
-            raise self.err(key, f"must be a string, not {_kind(value)}")
-        return value
+        return rules.string(self.data[key], lambda m: self.err(key, m))
 
     def boolean(self, key: str, default: bool) -> bool:
-        value = self.data.get(key, default)
-        if not isinstance(value, bool):
-            raise self.err(key, f"must be true or false, not {_kind(value)}")
-        return value
+        return rules.boolean(self.data.get(key, default), lambda m: self.err(key, m))
 
     def vector(self, key: str, default: Any = None, *, nonzero: bool = False) -> np.ndarray:
         if key not in self.data:
@@ -155,9 +145,7 @@ class _Table:
                 return np.asarray(default, dtype=np.float64)
             raise self.err(key, "missing")
         v = _points(self.data[key], lambda m: self.err(key, m), single=True)
-        if nonzero and not np.linalg.norm(v) > 0.0:
-            raise self.err(key, "must not be the zero vector")
-        return v
+        return rules.nonzero(v, lambda m: self.err(key, m)) if nonzero else v
 
     def points(self, key: str, *, min_count: int) -> np.ndarray:
         p = _points(self.require(key), lambda m: self.err(key, m), single=False)
@@ -166,39 +154,19 @@ class _Table:
         return p
 
 
-def _kind(value: Any) -> str:
-    return {bool: "a boolean", int: "an integer", float: "a number", str: "a string", list: "an array", dict: "a table"}.get(
-        type(value), type(value).__name__
-    )
-
-
-def _number(value: Any, err, *, lo=None, hi=None, lo_open=False, hi_open=False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise err(f"must be a number, not {_kind(value)}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise err(f"must be finite (got {value})")
-    if lo is not None and (value < lo or (lo_open and value == lo)):
-        raise err(f"must be {'above' if lo_open else 'at least'} {lo:g} (got {value:g})")
-    if hi is not None and (value > hi or (hi_open and value == hi)):
-        raise err(f"must be {'below' if hi_open else 'at most'} {hi:g} (got {value:g})")
-    return value
-
-
 def _points(value: Any, err, *, single: bool) -> np.ndarray:
     rows = [value] if single else value
     if not isinstance(rows, list) or (not single and not all(isinstance(r, list) for r in rows)):
-        raise err("must be an array of [x, y, z] points" if not single else f"must be [x, y, z], not {_kind(value)}")
+        raise err("must be an array of [x, y, z] points" if not single else f"must be [x, y, z], not {rules.kind(value)}")
     out = np.empty((len(rows), 3))
     for k, row in enumerate(rows):
         if not isinstance(row, list) or len(row) != 3:
             raise err(f"point {k} must have 3 coordinates" if not single else "must have 3 coordinates")
         for c, x in enumerate(row):
             if isinstance(x, bool) or not isinstance(x, (int, float)):
-                raise err(f"coordinate {c} must be a number, not {_kind(x)}")
-            if not math.isfinite(float(x)):
-                raise err(f"coordinate {c} is not finite ({x})")
+                raise err(f"coordinate {c} must be a number, not {rules.kind(x)}")
             out[k, c] = float(x)
+    out = rules.finite(out, err)
     return out[0] if single else out
 
 
@@ -223,37 +191,20 @@ def scene_from_dict(data: Mapping, *, base_dir: str = ".", source: str = "<scene
             raise SceneError(f"{key}: unknown table or key (expected one of: {', '.join(sorted(_TOP_KEYS))})")
     name = data.get("name", "")
     if not isinstance(name, str):
-        raise SceneError(f"name: must be a string, not {_kind(name)}")
+        raise SceneError(f"name: must be a string, not {rules.kind(name)}")
 
     materials = _read_materials(data.get("materials", {}))
-    scale_points = []
-
     room = None
     if "room" in data:
         room = _read_surface(_Table(data["room"], "room"), "room", materials, base_dir, is_room=True)
-        scale_points.append(room.polyhedron.bounds)
     solids = []
     for k, raw in enumerate(_array_of_tables(data, "solid")):
         t = _Table(raw, f"solid[{k}]")
         solids.append(_read_surface(t, t.string("name", f"solid-{k}"), materials, base_dir))
-        scale_points.append(solids[-1].polyhedron.bounds)
     lights = tuple(_read_light(_Table(raw, f"light[{k}]"), base_dir) for k, raw in enumerate(_array_of_tables(data, "light")))
-    for light in lights:
-        scale_points.append(light.bounds())
-    scale = float(np.linalg.norm(np.ptp(np.concatenate(scale_points), axis=0))) if scale_points else 1.0
-    scale = max(scale, 1e-300)
-
-    surfaces = ([room] if room else []) + solids
-    patches = tuple(
-        _read_patch(_Table(raw, f"patch[{k}]"), materials, surfaces, scale) for k, raw in enumerate(_array_of_tables(data, "patch"))
-    )
-    sensors = []
-    for k, raw in enumerate(_array_of_tables(data, "sensor")):
-        t = _Table(raw, f"sensor[{k}]")
-        t.check_keys({"name", "position", "normal", "measured"})
-        normal = t.vector("normal", nonzero=True)
-        measured = t.number("measured", lo=0.0, required=False)
-        sensors.append(Sensor(t.string("name", f"sensor-{k}"), t.vector("position"), normal / np.linalg.norm(normal), measured))
+    # the Scene places each patch on its faces (and refuses one on none)
+    patches = tuple(_read_patch(_Table(raw, f"patch[{k}]"), materials) for k, raw in enumerate(_array_of_tables(data, "patch")))
+    sensors = tuple(_read_sensor(_Table(raw, f"sensor[{k}]"), k) for k, raw in enumerate(_array_of_tables(data, "sensor")))
     grids = tuple(_read_grid(_Table(raw, f"grid[{k}]"), k) for k, raw in enumerate(_array_of_tables(data, "grid")))
     camera = _read_camera(_Table(data["camera"], "camera")) if "camera" in data else None
     mesh = _read_mesh(_Table(data.get("mesh", {}), "mesh"))
@@ -266,7 +217,7 @@ def scene_from_dict(data: Mapping, *, base_dir: str = ".", source: str = "<scene
         solids=tuple(solids),
         patches=patches,
         lights=lights,
-        sensors=tuple(sensors),
+        sensors=sensors,
         grids=grids,
         camera=camera,
         mesh=mesh,
@@ -281,18 +232,15 @@ def _read_materials(raw: Any) -> dict[str, float]:
     t = _Table(raw, "materials")
     out = {}
     for key in t.data:
-        out[key] = t.number(key, lo=0.0, hi=1.0, hi_open=True)
+        out[key] = rules.reflectance(t.data[key], lambda m, key=key: t.err(key, m))
     return out
 
 
 def _material(t: _Table, key: str, materials: Mapping[str, float], value: Any = None) -> str:
     name = t.string(key) if value is None else value
     if not isinstance(name, str):
-        raise t.err(key, f"must be a material name, not {_kind(name)}")
-    if name not in materials:
-        known = ", ".join(sorted(materials)) or "none: the scene has no [materials]"
-        raise t.err(key, f"unknown material '{name}' (known: {known})")
-    return name
+        raise t.err(key, f"must be a material name, not {rules.kind(name)}")
+    return rules.known_material(name, materials, lambda m: t.err(key, m))
 
 
 def _read_polyhedron(t: _Table, base_dir: str, *, allow_mesh: bool) -> tuple[ConvexPolyhedron, bool]:
@@ -366,51 +314,22 @@ def _read_surface(t: _Table, name: str, materials: Mapping[str, float], base_dir
 
 
 def _check_polygon(t: _Table, key: str, vertices: np.ndarray) -> None:
-    if len(vertices) < 3:
-        raise t.err(key, f"a polygon needs at least 3 vertices (got {len(vertices)})")
-    size = float(np.max(np.linalg.norm(vertices - vertices.mean(axis=0), axis=1)))
-    try:
-        polygon_normal(vertices)
-    except GeometryError:
-        raise t.err(key, "polygon has no area (its vertices are collinear or coincide)") from None
-    if polygon_area(vertices) <= (1e-9 * size) ** 2:
-        raise t.err(key, "polygon has no area (its vertices are collinear or coincide)")
-    dev = polygon_plane_deviation(vertices)
-    if dev > TOL.planar * 2 * size:
-        raise t.err(key, f"polygon is not planar ({_length(dev)} off its plane)")
-    if not polygon_is_convex(vertices):
-        raise t.err(key, "polygon is not convex (or has repeated vertices); split it into convex pieces")
+    rules.polygon(vertices, lambda m: t.err(key, m))
 
 
-def _length(x: float) -> str:
-    if x >= 1.0:
-        return f"{x:.3g} m"
-    if x >= 1e-3:
-        return f"{x * 1e3:.3g} mm"
-    return f"{x * 1e6:.3g} µm"
-
-
-def _read_patch(t: _Table, materials, surfaces: list[Surface], scale: float) -> Patch:
+def _read_patch(t: _Table, materials: Mapping[str, float]) -> Patch:
     t.check_keys({"vertices", "material"})
-    vertices = t.points("vertices", min_count=3)
-    _check_polygon(t, "vertices", vertices)
-    material = _material(t, "material", materials)
-    tol = max(TOL.planar * 2 * float(np.ptp(vertices, axis=0).max()), 1e3 * TOL.on_surface * scale)
-    for surface in surfaces:
-        poly = surface.polyhedron
-        for k in range(len(poly.faces)):
-            plane = poly.planes[k]
-            if np.max(np.abs(vertices @ plane[:3] + plane[3])) > tol:
-                continue
-            face = poly.face_polygon(k)
-            # inside the face: on the inner side of every edge's in-plane normal
-            edges = np.roll(face, -1, axis=0) - face
-            inward = np.cross(plane[:3], edges)
-            inward /= np.linalg.norm(inward, axis=1, keepdims=True)
-            depth = np.einsum("ek,vek->ve", inward, vertices[:, None, :] - face[None, :, :])
-            if np.all(depth >= -tol):
-                return Patch(vertices=vertices, material=material)
-    raise t.err("vertices", "the patch lies on no face of the room or of a solid")
+    patch = Patch(vertices=t.points("vertices", min_count=3), material=t.string("material"))
+    patch.check(t.where, materials)
+    return patch
+
+
+def _read_sensor(t: _Table, k: int) -> Sensor:
+    t.check_keys({"name", "position", "normal", "measured"})
+    normal = t.vector("normal")
+    sensor = Sensor(t.string("name", f"sensor-{k}"), t.vector("position"), normal, t.get("measured"))
+    sensor.check(t.where)
+    return sensor
 
 
 def _read_light(t: _Table, base_dir: str):
@@ -465,25 +384,18 @@ def _read_light(t: _Table, base_dir: str):
 
 def _read_grid(t: _Table, k: int) -> Grid:
     t.check_keys({"name", "origin", "u", "v", "nu", "nv", "normal"})
-    nu = t.integer("nu", lo=1, hi=100_000)
-    nv = t.integer("nv", lo=1, hi=100_000)
-    if nu * nv > 10_000_000:
-        raise t.err("nu", f"nu * nv = {nu * nv} points is more than 10 million")
-    u, v = t.vector("u"), t.vector("v")
-    if nu > 1 and not np.linalg.norm(u) > 0:
-        raise t.err("u", "must not be the zero vector when nu > 1")
-    if nv > 1 and not np.linalg.norm(v) > 0:
-        raise t.err("v", "must not be the zero vector when nv > 1")
+    nu, nv = t.integer("nu"), t.integer("nv")
+    origin, u, v = t.vector("origin"), t.vector("u"), t.vector("v")
+    check_grid_axes(t.where, nu, nv, u, v)
     if t.has("normal"):
-        normal = t.vector("normal", nonzero=True)
+        normal = t.vector("normal")
     else:
         normal = np.cross(u, v)
-        if not np.linalg.norm(normal) > 1e-12 * (np.linalg.norm(u) * np.linalg.norm(v) + 1e-300):
+        if not np.linalg.norm(normal) > TOL.grid_normal * (np.linalg.norm(u) * np.linalg.norm(v) + 1e-300):
             raise t.err("normal", "missing, and u x v cannot give it (u and v are parallel or zero)")
-    return Grid(
-        name=t.string("name", f"grid-{k}"), origin=t.vector("origin"), u=u, v=v, nu=nu, nv=nv,
-        normal=normal / np.linalg.norm(normal),
-    )
+    grid = Grid(name=t.string("name", f"grid-{k}"), origin=origin, u=u, v=v, nu=nu, nv=nv, normal=normal)
+    grid.check(t.where)
+    return grid
 
 
 def _read_camera(t: _Table) -> Camera:
@@ -493,7 +405,7 @@ def _read_camera(t: _Table) -> Camera:
     if not np.linalg.norm(target - eye) > 0:
         raise t.err("target", "must differ from eye")
     forward = (target - eye) / np.linalg.norm(target - eye)
-    if np.linalg.norm(np.cross(forward, up / np.linalg.norm(up))) < 1e-6:
+    if np.linalg.norm(np.cross(forward, up / np.linalg.norm(up))) < TOL.camera_up:
         raise t.err("up", "must not be parallel to the view direction")
     return Camera(
         eye=eye, target=target, up=up,
@@ -506,25 +418,13 @@ def _read_camera(t: _Table) -> Camera:
 
 def _read_mesh(t: _Table) -> MeshSettings:
     t.check_keys({"width"})
-    return MeshSettings(width=t.number("width", lo=0.0, lo_open=True, required=False))
+    return MeshSettings(width=t.get("width"))
 
 
 def _read_solve(t: _Table) -> SolveSettings:
     t.check_keys({"bounces", "tol", "method", "shadows"})
-    bounces = t.get("bounces", "auto")
-    if bounces != "auto":
-        if isinstance(bounces, bool) or not isinstance(bounces, int):
-            raise t.err("bounces", f"must be \"auto\" or an integer, not {_kind(bounces)}" if not isinstance(bounces, str) else f"must be \"auto\" or an integer (got '{bounces}')")
-        bounces = t.integer("bounces", lo=0, hi=10_000)
-    method = t.string("method", "series")
-    if method not in ("series", "solve"):
-        raise t.err("method", f"must be \"series\" or \"solve\" (got '{method}')")
-    return SolveSettings(
-        bounces=bounces,
-        tol=t.number("tol", 1e-3, lo=0.0, hi=1.0, lo_open=True, hi_open=True),
-        method=method,
-        shadows=t.boolean("shadows", True),
-    )
+    return SolveSettings(bounces=t.get("bounces", "auto"), tol=t.get("tol", 1e-3), method=t.get("method", "series"),
+                         shadows=t.get("shadows", True))
 
 
 def _read_fit(t: _Table, materials: Mapping[str, float]) -> FitSettings:

@@ -215,3 +215,10 @@ def test_clip_by_values_refuses_shapes_that_do_not_fit():
     with pytest.raises(ArgumentError, match="do not fit"):
         clip_by_values(np.zeros((2, 4, 2)), np.array([4, 4]), np.zeros((2, 3)))
 
+
+def test_inside_polygon_is_closed_and_measured_in_metres():
+    from nishita_jax.geometry import inside_polygon
+
+    sq = np.array([[0, 0, 0], [2, 0, 0], [2, 1, 0], [0, 1, 0]], float)
+    pts = np.array([[1, 0.5, 0], [2, 1, 0], [2 + 1e-7, 0.5, 0], [2 + 1e-5, 0.5, 0], [-1, 0.5, 0]], float)
+    assert list(inside_polygon(pts, sq, np.array([0, 0, 1.0]), 1e-6)) == [True, True, True, False, False]

@@ -185,3 +185,136 @@ def test_vertices_room_and_patch_on_solid():
     d["patch"] = [{"vertices": [[1.2, 1.2, 0.7], [1.8, 1.2, 0.7], [1.8, 1.6, 0.7]], "material": "glass"}]
     scene = scene_from_dict(d)
     assert len(scene.room.polyhedron.faces) == 6
+
+
+# ----------------------------------------------------------------------------- a Scene built in Python
+
+
+def _python(**change):
+    """The base scene rebuilt in Python with `change` (dataclasses.replace runs Scene.__post_init__)."""
+    import dataclasses
+
+    return dataclasses.replace(scene_from_dict(BASE), **change)
+
+
+def _python_cases():
+    import dataclasses
+
+    from nishita_jax.geometry import box_polyhedron
+    from nishita_jax.scene import Grid, MeshSettings, Patch, Sensor, SolveSettings, Surface
+
+    base = scene_from_dict(BASE)
+    sensor, grid, patch = base.sensors[0], base.grids[0], base.patches[0]
+    box = box_polyhedron([1, 1, 0], [2, 1.8, 0.7])
+    return [
+        (lambda: _python(materials={**base.materials, "wall": 1.0}), "materials.wall", "below 1"),
+        (lambda: _python(materials={**base.materials, "wall": "white"}), "materials.wall", "number"),
+        (lambda: _python(room=dataclasses.replace(base.room, face_materials=("marble",) * 6)), "room.face_materials[0]", "unknown material 'marble'"),
+        (lambda: _python(solids=(Surface("desk", box, ("desk",) * 5),)), "solid[0].face_materials", "5 materials for 6 faces"),
+        (lambda: _python(patches=(Patch(patch.vertices, "steel"),)), "patch[0].material", "unknown material 'steel'"),
+        (lambda: _python(patches=(Patch(patch.vertices + [[0, 0, 0], [0, 0, 0], [0, 0, 0], [0.2, 0, 0]], "glass"),)), "patch[0].vertices", "not planar"),
+        (lambda: _python(patches=(Patch(patch.vertices - [1, 0, 0], "glass"),)), "patch[0].vertices", "on no face"),
+        (lambda: _python(patches=(patch, Patch(patch.vertices + [[0, 0, 0], [0, 0, 0], [0, 0, np.nan], [0, 0, 0]], "glass"))), "patch[1].vertices", "not finite"),
+        (lambda: _python(sensors=(Sensor("s", sensor.position, [0, 0, 0]),)), "sensor[0].normal", "zero vector"),
+        (lambda: _python(sensors=(sensor, Sensor("s", [1, np.nan, 0], [0, 0, 1]))), "sensor[1].position", "coordinate 1 is not finite"),
+        (lambda: _python(sensors=(Sensor("s", sensor.position, sensor.normal, -1.0),)), "sensor[0].measured", "at least 0"),
+        (lambda: _python(grids=(dataclasses.replace(grid, nu=0),)), "grid[0].nu", "at least 1"),
+        (lambda: _python(grids=(dataclasses.replace(grid, nv=2.5),)), "grid[0].nv", "integer"),
+        (lambda: _python(grids=(dataclasses.replace(grid, u=np.zeros(3)),)), "grid[0].u", "zero vector when nu > 1"),
+        (lambda: _python(grids=(Grid("g", grid.origin, grid.u, grid.v, 4, 3, np.zeros(3)),)), "grid[0].normal", "zero vector"),
+        (lambda: _python(mesh=MeshSettings(width=0.0)), "mesh.width", "above 0"),
+        (lambda: _python(mesh=MeshSettings(width=float("inf"))), "mesh.width", "finite"),
+        (lambda: _python(solve=SolveSettings(bounces=-1)), "solve.bounces", "at least 0"),
+        (lambda: _python(solve=SolveSettings(bounces="many")), "solve.bounces", "auto"),
+        (lambda: _python(solve=SolveSettings(tol=0.0)), "solve.tol", "above 0"),
+        (lambda: _python(solve=SolveSettings(method="gauss")), "solve.method", "series"),
+        (lambda: _python(solve=SolveSettings(shadows="yes")), "solve.shadows", "true or false"),
+    ]
+
+
+@pytest.mark.parametrize("k", range(len(_python_cases())), ids=[f"{w}:{f}" for _, w, f in _python_cases()])
+def test_a_scene_built_in_python_is_checked_too(k):
+    build, where, fragment = _python_cases()[k]
+    with pytest.raises(SceneError) as info:
+        build()
+    message = str(info.value)
+    assert message.startswith(where + ":"), message
+    assert fragment in message, message
+
+
+@pytest.mark.parametrize("path,value,change", [
+    (("sensor", 0, "normal"), [0, 0, 0], lambda s: {"sensors": (type(s.sensors[0])("s", s.sensors[0].position, [0, 0, 0]),)}),
+    (("grid", 0, "nu"), 0, lambda s: {"grids": (__import__("dataclasses").replace(s.grids[0], nu=0),)}),
+    (("materials", "wall"), 1.0, lambda s: {"materials": {**s.materials, "wall": 1.0}}),
+    (("patch", 0, "vertices"), [[3, 1, 1], [3, 2, 1], [3, 2, 2], [3, 1, 2]],
+     lambda s: {"patches": (type(s.patches[0])(s.patches[0].vertices - [1, 0, 0], "glass"),)}),
+    (("mesh", "width"), 0, lambda s: {"mesh": type(s.mesh)(width=0)}),
+    (("solve", "tol"), 0, lambda s: {"solve": type(s.solve)(tol=0)}),
+])
+def test_the_reader_and_a_python_scene_give_the_same_message(path, value, change):
+    """One rule, one message: the reader's checks are the parts' own."""
+    import dataclasses
+
+    with pytest.raises(SceneError) as from_file:
+        scene_from_dict(with_change(path, value))
+    scene = scene_from_dict(BASE)
+    with pytest.raises(SceneError) as from_python:
+        dataclasses.replace(scene, **change(scene))
+    assert str(from_file.value) == str(from_python.value)
+
+
+def test_patches_are_placed_once_on_every_face_they_lie_on():
+    """A patch keeps the global ids of its faces: the one that holds it, then the other coplanar
+    faces it overlaps (a rug under a desk also lies on the desk's underside)."""
+    import dataclasses
+
+    from nishita_jax.scene import Patch
+
+    d = copy.deepcopy(BASE)
+    d["materials"]["rug"] = 0.3
+    d["patch"].append({"vertices": [[0.5, 0.5, 0], [1.5, 0.5, 0], [1.5, 1.5, 0], [0.5, 1.5, 0]], "material": "rug"})
+    d["patch"].append({"vertices": [[1.2, 1.2, 0.7], [1.8, 1.2, 0.7], [1.8, 1.6, 0.7]], "material": "glass"})
+    scene = scene_from_dict(d)
+    off = scene.face_offsets()
+    window, rug, top = scene.patches
+    assert window.faces == (off[0] + 1,) and window.face == off[0] + 1  # the room's x+
+    assert rug.faces == (off[0] + 4, off[1] + 4)  # the floor, then the desk's underside
+    assert top.faces == (off[1] + 5,)
+    assert scene.surface_face(rug.faces[1]) == (1, 4)
+    # the scene decides: faces given by hand are replaced, and a new scene places again
+    again = dataclasses.replace(scene, patches=(Patch(rug.vertices, "rug", faces=(0,)),))
+    assert again.patches[0].faces == rug.faces
+    moved = dataclasses.replace(scene, solids=(), patches=scene.patches[:2])
+    assert moved.patches[1].faces == (off[0] + 4,)
+    with pytest.raises(SceneError, match="not placed"):
+        Patch(rug.vertices, "rug").face
+
+
+def test_normals_are_unit_and_parts_become_arrays():
+    from nishita_jax.scene import Grid, Sensor
+
+    s = Sensor("s", [1, 2, 3], [0, 0, 2], 300)
+    assert isinstance(s.position, np.ndarray) and s.position.dtype == np.float64
+    np.testing.assert_array_equal(s.normal, [0, 0, 1])
+    assert s.measured == 300.0 and isinstance(s.measured, float)
+    g = Grid("g", [0, 0, 0], [1, 0, 0], [0, 1, 0], 2, 2, [0, 0, 5])
+    np.testing.assert_array_equal(g.normal, [0, 0, 1])
+    # the reader leaves the normalising to the parts: once, as before
+    scene = scene_from_dict(with_change(("sensor", 0, "normal"), [0, 3, 4]))
+    np.testing.assert_array_equal(scene.sensors[0].normal, np.array([0, 3, 4]) / 5.0)
+
+
+def test_the_length_scale_is_the_geometrys():
+    """Regression: a sensor 1,000 km away made the length scale (the unit of every tolerance)
+    1,000 km; the scene reader measured its own scale without sensors. One scale now, from the
+    surfaces and the light sources only."""
+    from nishita_jax.scene import length_scale_of
+
+    scene = scene_from_dict(BASE)
+    far = scene_from_dict(with_change(("sensor",), BASE["sensor"] + [{"position": [1e6, 0, 0], "normal": [0, 0, 1]}]))
+    assert far.length_scale == scene.length_scale == length_scale_of(scene.surfaces, scene.lights)
+    assert scene.length_scale == pytest.approx(np.linalg.norm([4, 3, 2.5]))
+    assert [p.faces for p in far.patches] == [p.faces for p in scene.patches]
+    # a scene without extent measures in metres
+    lone = scene_from_dict({"light": [{"type": "point", "position": [0, 0, 1], "intensity": 10}]})
+    assert lone.length_scale == 1.0
