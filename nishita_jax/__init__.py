@@ -17,7 +17,7 @@ from .errors import ArgumentError, GeometryError, IESError, InputError, Internal
 from .formfactor import DenseFormFactors, TiledFormFactors, gather_matrix, make_operator, mesh_positions
 from .geometry import ConvexPolyhedron, box_polyhedron, hull_polyhedron
 from .ies import Photometry, load_ies, parse_ies
-from .mesh import FaceGrid, Mesh, build_mesh, default_width, interpolation_weights
+from .mesh import FaceGrid, Mesh, MeshStats, build_mesh, default_width, interpolation_weights
 from .pipeline import Prepared, Result, evaluate, illuminance_model, prepare, render_scene, solve_scene
 from .warmstart import ReflectanceBasis, reflectance_basis
 from .scene import (
@@ -101,6 +101,7 @@ __all__ = [
     "LinearSolve",
     "Mesh",
     "MeshSettings",
+    "MeshStats",
     "Patch",
     "PointLight",
     "PolyhedronLight",

@@ -67,6 +67,21 @@ class Tolerance:
     grid_normal: float = 1e-12
     #: the sine of the angle below which a camera's up is parallel to its view.
     camera_up: float = 1e-6
+    #: relative to a mesh cell's area w_u w_v: less area than this is
+    #: rounding, not area (a piece, a node's share of a face, a footprint).
+    cell_area: float = 1e-12
+    #: relative to the area of a face's bounding rectangle in its mesh axes:
+    #: a face this close to it fills it, and its cells are clipped by clamping.
+    fills_rectangle: float = 1e-13
+    #: edges within this fraction of a face's longest edge are equally long
+    #: (the mesh axes follow the longest; a tie goes to the smaller rectangle).
+    edge_tie: float = 1e-9
+    #: the length of a unit normal's part within a face's plane below which
+    #: that plane is parallel to the face (a solid's face above or below it).
+    parallel_plane: float = 1e-9
+    #: in cell widths: a lookup point this close to a node line is on it, so
+    #: that a node's own position returns the node itself (eqs. 11-13).
+    node_snap: float = 1e-9
 
     # --- lights, direct light and shadows --------------------------------
 

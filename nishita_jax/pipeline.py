@@ -109,7 +109,7 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
 
     scale = scene.length_scale
     mesh = build_mesh(scene, width if width is not None else scene.mesh.width)
-    stats["mesh"] = dict(mesh.stats)
+    stats["mesh"] = mesh.stats.summary()
     lap("mesh")
 
     # Every mesh quantity (E0, v_ij, form factors) is evaluated at the area

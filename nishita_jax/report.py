@@ -15,7 +15,7 @@ import numpy as np
 
 from .errors import InternalError
 
-__all__ = ["describe_scene", "solve_summary", "write_solve_csv", "write_solve_json", "fit_summary", "write_fit_json", "finite"]
+__all__ = ["describe_scene", "describe_mesh", "solve_summary", "write_solve_csv", "write_solve_json", "fit_summary", "write_fit_json", "finite"]
 
 CSV_HEADER = ["name", "x", "y", "z", "nx", "ny", "nz", "direct", "indirect", "total"]
 
@@ -58,17 +58,45 @@ def describe_scene(scene, mesh, *, seconds: float) -> str:
         lines.append(f"  light[{k}] {type(light).__name__}: flux {light.flux():.5g} lm")
     lines.append(f"sensors: {len(scene.sensors)}; grids: " + (", ".join(f"{g.name} {g.nu}x{g.nv}" for g in scene.grids) or "none"))
     n = mesh.n
-    lines.append(f"mesh: width {mesh.width:.4g} m, {len(mesh.faces)} faces meshed, {n} points (built in {seconds:.3f} s)")
-    counts = np.bincount(mesh.face, minlength=len(mesh.faces)) if n else np.zeros(len(mesh.faces), int)
-    names = [s.name for s in scene.surfaces]
-    for k, fg in enumerate(mesh.faces):
-        lines.append(f"  {names[fg.surface]} face {fg.face} ({fg.material}): {fg.nu}x{fg.nv} cells, {counts[k]} points")
-    for key, value in mesh.stats.items():
-        lines.append(f"  skipped: {key}: {value}")
+    lines.extend(describe_mesh(scene, mesh, seconds=seconds))
     vis = n * ((n + 7) // 8)
     dense = 8 * n * n
     lines.append(f"memory: visibility bits {_bytes(vis)}; dense form factors {_bytes(dense)} (float64), else tiled")
     return "\n".join(lines)
+
+
+def describe_mesh(scene, mesh, *, seconds: float) -> list[str]:
+    """The mesh part of `describe_scene`: each meshed face, then what was skipped, for a reader."""
+    st = mesh.stats
+    lines = [f"mesh: width {mesh.width:.4g} m, {len(mesh.faces)} faces meshed, {mesh.n} points (built in {seconds:.3f} s)"]
+    counts = np.bincount(mesh.face, minlength=len(mesh.faces)) if mesh.n else np.zeros(len(mesh.faces), int)
+    names = [s.name for s in scene.surfaces]
+    for k, fg in enumerate(mesh.faces):
+        lines.append(f"  {names[fg.surface]} face {fg.face} ({fg.material}): {fg.nu}x{fg.nv} cells, {counts[k]} points")
+
+    def faces(pairs) -> str:
+        by_surface: dict[int, list[str]] = {}
+        for s, k in pairs:
+            by_surface.setdefault(s, []).append(str(k))
+        return ", ".join(
+            f"{names[s]} face{'s' if len(ks) > 1 else ''} {' and '.join(ks)}" for s, ks in by_surface.items()
+        ) or "none"
+
+    def area(x: float) -> str:
+        # rounded for the eye: the sums carry rounding of either sign, and -0 is 0
+        return f"{round(float(x), 4) + 0.0:.4g} m²"
+
+    lines.append(f"  not meshed, reflectance 0: {faces(st.faces_dark)}")
+    lines.append(f"  not meshed, covered: {faces(st.faces_covered)}")
+    lines.append(
+        f"  nodes: {st.nodes} examined, dropped {st.nodes_off_face} off their face, {st.nodes_dark} dark, "
+        f"{st.nodes_covered} covered"
+    )
+    lines.append(
+        f"  points: {st.points_moved} moved off their node, {st.points_split} added where a patch edge crosses a cell"
+    )
+    lines.append(f"  area left out: {area(st.area_covered)} covered, {area(st.area_dark)} of reflectance 0")
+    return lines
 
 
 def _bytes(b: float) -> str:

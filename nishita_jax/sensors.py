@@ -125,9 +125,7 @@ def targets_on_faces(scene: Scene, mesh, targets: Targets) -> tuple[NDArray, NDA
 
 
 def global_face(scene: Scene, surface: int, face: int) -> int:
-    from .mesh import face_offsets
-
-    return int(face_offsets(scene)[surface] + face)
+    return int(scene.face_offsets()[surface] + face)
 
 
 def _at_node(mesh, idx: NDArray) -> NDArray:

@@ -7,6 +7,7 @@ footprints, by shapely.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -27,7 +28,6 @@ from nishita_jax.mesh import (
     Mesh,
     build_mesh,
     default_width,
-    face_offsets,
     interpolation_weights,
     mesh_face_of,
 )
@@ -191,7 +191,7 @@ def test_weights_are_dual_cells_clipped_to_the_face(shape):
             assert shapely.Polygon(c2).area == pytest.approx(mesh.area[r], rel=1e-9)
             d1, d2 = c2[1] - c2[0], c2[2] - c2[0]
             assert d1[0] * d2[1] - d1[1] * d2[0] > 0
-    assert mesh.stats["points_moved"] > 0 or shape in ("rectangle", "strip")
+    assert mesh.stats.points_moved > 0 or shape in ("rectangle", "strip")
 
 
 def test_fig3a_weights_on_a_triangle_are_area_fractions():
@@ -250,7 +250,7 @@ def test_window_gives_each_material_exactly_its_own_area():
     # the window's 9 x 6 nodes: 7 x 4 inside, 26 on its edge, each of those with two points
     assert open_.sum() == 7 * 4 and edge.sum() == 2 * 26
     assert (names[edge] == "glass").sum() == 26 and (names[edge] == "wall").sum() == 26
-    assert mesh.stats["points_split"] == 26
+    assert mesh.stats.points_split == 26
     assert mesh.area[rows][names == "glass"].sum() == pytest.approx(2.0 * 1.25, rel=1e-12)
     assert mesh.area[rows].sum() == pytest.approx(18.0, rel=1e-13)
     # a node's lookup reads one of its points, the larger
@@ -301,7 +301,7 @@ def test_later_patch_wins_where_patches_overlap():
 def test_dark_face_carries_no_points():
     room = box_room([0, 0, 0], [4, 3, 2.5], zm="black")
     mesh = build_mesh(Scene(materials=MATERIALS, room=room), width=0.3)
-    assert (0, 4) in mesh.stats["faces_dark"]
+    assert (0, 4) in mesh.stats.faces_dark
     assert len(face_points(mesh, 0, 4)) == 0
     assert mesh_face_of(mesh, np.array([4]))[0] == -1
     assert np.all(mesh.reflectance(MATERIALS) > 0)
@@ -331,7 +331,7 @@ def test_black_patch_on_a_bright_wall_is_a_hole():
     assert mesh.area[rows].sum() == pytest.approx(18.0 - 3.2 * 1.15, rel=1e-12)
     np.testing.assert_allclose(mesh.area[rows], reference_weights(mesh, fi, region), atol=1e-12)
     assert np.all(mesh.reflectance(MATERIALS)[rows] == 0.6)
-    assert mesh.stats["nodes_dark"] > 0 and mesh.stats["area_dark"] == pytest.approx(3.68, rel=1e-12)
+    assert mesh.stats.nodes_dark > 0 and mesh.stats.area_dark == pytest.approx(3.68, rel=1e-12)
 
 
 # --------------------------------------------------------------------------
@@ -381,9 +381,9 @@ def test_floor_under_furniture_is_not_meshed_and_weights_exclude_it():
     bottoms = {s: int(np.argmin(scene.surfaces[s].polyhedron.planes[:, 2])) for s in (1, 2, 3, 5)}
     for s, k in bottoms.items():
         assert len(face_points(mesh, s, k)) == 0
-        assert (s, k) in mesh.stats["faces_covered"]
-    assert (4, 0) in mesh.stats["faces_covered"] and len(face_points(mesh, 4, 4)) > 0
-    assert mesh.stats["nodes_covered"] > 0 and mesh.stats["area_covered"] > 0
+        assert (s, k) in mesh.stats.faces_covered
+    assert (4, 0) in mesh.stats.faces_covered and len(face_points(mesh, 4, 4)) > 0
+    assert mesh.stats.nodes_covered > 0 and mesh.stats.area_covered > 0
 
 
 def test_no_point_is_covered_and_every_face_sums_to_its_uncovered_area():
@@ -486,13 +486,13 @@ def test_bookcase_against_a_wall_and_a_box_through_it():
     mesh = build_mesh(scene, width=0.2)
     wall = face_points(mesh, 0, 2)
     assert mesh.area[wall].sum() == pytest.approx(15.0 - 1.2 * 2.0, rel=1e-12)
-    assert (1, 2) in mesh.stats["faces_covered"] and len(face_points(mesh, 1, 2)) == 0
+    assert (1, 2) in mesh.stats.faces_covered and len(face_points(mesh, 1, 2)) == 0
     assert np.all(mesh.points[wall][:, 0] >= 0)
     # the beam: its parts outside the room are not meshed, the wall has a hole where it passes
     assert mesh.area[face_points(mesh, 2, 4)].sum() == pytest.approx(0.4 * 1.0, rel=1e-12)
     assert mesh.area[face_points(mesh, 2, 0)].sum() == pytest.approx(1.0 * 0.3, rel=1e-12)
     assert mesh.area[face_points(mesh, 0, 3)].sum() == pytest.approx(15.0 - 0.4 * 0.3, rel=1e-12)
-    assert (2, 3) in mesh.stats["faces_covered"]
+    assert (2, 3) in mesh.stats.faces_covered
     assert np.all(mesh.points[mesh.surface == 2][:, 1] <= 4.0 + 1e-12)
 
 
@@ -558,7 +558,7 @@ def test_furnished_room_mesh_is_fast_and_finite():
         rows = np.nonzero(mesh.face == fi)[0]
         np.testing.assert_array_equal(g.node_index[mesh.node[rows, 0], mesh.node[rows, 1]], rows)
         assert np.sum(g.node_index >= 0) == len(rows)
-        assert g.global_face == face_offsets(scene)[g.surface] + g.face
+        assert g.global_face == scene.face_offsets()[g.surface] + g.face
 
 
 # --------------------------------------------------------------------------
@@ -659,7 +659,7 @@ def test_lookup_renormalises_around_missing_nodes_and_falls_back_to_the_nearest(
 def test_mesh_face_of_and_reflectance():
     scene = furnished_room()
     mesh = build_mesh(scene, width=0.3)
-    off = face_offsets(scene)
+    off = scene.face_offsets()
     assert off[-1] == sum(len(s.polyhedron.faces) for s in scene.surfaces)
     table = mesh_face_of(mesh, np.arange(off[-1]))
     for fi, g in enumerate(mesh.faces):
@@ -764,3 +764,69 @@ def test_scaling_by_ten_regression():
     a = build_mesh(Scene(materials=MATERIALS, solids=(safe_prism(poly, 0.3),)), width=0.21)
     b = build_mesh(Scene(materials=MATERIALS, solids=(safe_prism(poly, 0.3, scale=10.0),)), width=2.1)
     np.testing.assert_allclose(np.sort(b.area), 100 * np.sort(a.area), rtol=1e-9)
+
+
+# --------------------------------------------------------------------------
+# what the mesh skipped: typed, with an explicit public form
+# --------------------------------------------------------------------------
+
+
+def test_stats_are_typed_and_their_summary_is_the_public_json():
+    """`MeshStats.summary()` writes the keys and values of ``solve --json``'s "skipped" -> "mesh"
+    explicitly (renaming a field cannot change the public output)."""
+    import json
+
+    from nishita_jax.mesh import MeshStats
+    from nishita_jax.pipeline import prepare
+
+    scene = furnished_room()
+    mesh = build_mesh(scene, width=0.25)
+    st = mesh.stats
+    assert isinstance(st, MeshStats)
+    summary = st.summary()
+    assert list(summary) == [
+        "width", "global_faces", "faces_meshed", "faces_dark", "faces_covered", "nodes", "nodes_off_face",
+        "nodes_dark", "nodes_covered", "points_moved", "points_split", "area_covered", "area_dark",
+    ]
+    assert summary["faces_covered"] == [list(p) for p in st.faces_covered] and [1, 4] in summary["faces_covered"]
+    assert summary["faces_meshed"] == len(mesh.faces) and summary["global_faces"] == int(scene.face_offsets()[-1])
+    assert json.loads(json.dumps(summary)) == summary  # plain JSON types
+    assert prepare(dataclasses.replace(scene, mesh=MeshSettings(width=0.25))).stats["mesh"] == summary
+
+
+def test_check_prints_the_skipped_parts_for_a_reader():
+    from nishita_jax.report import describe_mesh
+
+    scene = furnished_room()
+    mesh = build_mesh(scene, width=0.25)
+    text = "\n".join(describe_mesh(scene, mesh, seconds=0.1))
+    assert "not meshed, covered: desk face 4, side face 4, stool face 0, shelf face 0, monitor face 4" in text
+    assert "not meshed, reflectance 0: none" in text
+    assert f"nodes: {mesh.stats.nodes} examined" in text
+    assert "[(" not in text and "-0 " not in text and "e-1" not in text
+    # rounding of either sign prints as 0, never -0 or 4e-16
+    tiny = dataclasses.replace(mesh, stats=dataclasses.replace(mesh.stats, area_dark=-4.3e-16, area_covered=1.23456))
+    line = [l for l in describe_mesh(scene, tiny, seconds=0.1) if "area" in l][0]
+    assert line.endswith("1.235 m² covered, 0 m² of reflectance 0"), line
+    # a surface with several covered faces is named once
+    from nishita_jax.cli import example_path
+    from nishita_jax.scenefile import load_scene
+
+    shipped = load_scene(example_path("computer-room"))
+    assert "bookcase-1 faces 3 and 4" in "\n".join(describe_mesh(shipped, build_mesh(shipped), seconds=0.1))
+
+
+def test_the_mesh_reads_the_faces_the_scene_placed_each_patch_on():
+    """A rug under a desk lies on the floor and on the desk's underside (`Patch.faces`); the floor
+    meshes the rug where the desk does not cover it, and the underside is covered."""
+    room = box_room([0, 0, 0], [4, 3, 2.5], zm="floor")
+    desk = box_solid([1, 0.5, 0], [2, 1.5, 0.75], name="desk")
+    rug = Patch(np.array([[0.5, 0.25, 0], [2.5, 0.25, 0], [2.5, 1.25, 0], [0.5, 1.25, 0]], float), "rug")
+    scene = Scene(materials=MATERIALS, room=room, solids=(desk,), patches=(rug,))
+    off = scene.face_offsets()
+    assert scene.patches[0].faces == (off[0] + 4, off[1] + 4)
+    mesh = build_mesh(scene, width=0.25)
+    rows = face_points(mesh, 0, 4)
+    names = np.array(mesh.material_names)[mesh.material[rows]]
+    assert mesh.area[rows][names == "rug"].sum() == pytest.approx(2.0 * 1.0 - 1.0 * 0.75, rel=1e-12)
+    assert (1, 4) in mesh.stats.faces_covered

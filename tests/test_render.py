@@ -473,7 +473,7 @@ def test_indirect_with_the_real_mesh_is_exact_at_mesh_points():
     scene = wall_scene()
     mesh = M.build_mesh(scene, width=0.5)
     values = 1.0 + np.arange(mesh.n) % 7
-    gf = M.face_offsets(scene)[mesh.surface] + np.array([mesh.faces[k].face for k in mesh.face])
+    gf = scene.face_offsets()[mesh.surface] + np.array([mesh.faces[k].face for k in mesh.face])
     got = R.interpolate_indirect(mesh, values, gf, mesh.points)
     np.testing.assert_allclose(got, values, rtol=1e-12)
     # a linear function on the (fully meshed, rectangular) wall is reproduced at the pixels
