@@ -82,6 +82,21 @@ class Tolerance:
     #: in cell widths: a lookup point this close to a node line is on it, so
     #: that a node's own position returns the node itself (eqs. 11-13).
     node_snap: float = 1e-9
+    #: relative to a face's larger cell width: a mesh point this close to its
+    #: node stands at it (a bilinear lookup needs all four corners there).
+    at_node: float = 1e-6
+    #: 1 minus the cosine below which a target's normal does not look the
+    #: same way as a face's receiving side (it measures another side).
+    same_side: float = 1e-3
+    #: 1 minus the |cosine| above which a target's normal is parallel to a
+    #: face's plane normal (the face through it is its own, not an edge's).
+    parallel_normal: float = 1e-9
+    #: relative to the length scale: a target lifted this far along its
+    #: normal and inside a solid looks into it (covered: no light reaches it).
+    covered_lift: float = 1e-4
+    #: relative to the length scale: how far a gathering target on an edge
+    #: steps off the planes of the faces it sees edge-on (`sensors.off_edges`).
+    edge_step: float = 1e-6
 
     # --- lights, direct light and shadows --------------------------------
 

@@ -128,11 +128,11 @@ from .scene import (
     PolyhedronLight,
     Scene,
 )
+from .sensors import scene_targets
 
 __all__ = [
     "RADIANCE_EFFICACY",
     "RADIANCE_DEFAULTS",
-    "sensor_targets",
     "export_radiance",
     "export_mitsuba",
     "run_radiance",
@@ -186,39 +186,6 @@ class _Polygon:
     material: str
 
 
-def sensor_targets(scene: Scene) -> tuple[list[str], Float[NDArray, "T 3"], Float[NDArray, "T 3"]]:
-    """Names, points and unit normals of the sensors, then the grid points: the CSV rows."""
-    names = [s.name for s in scene.sensors]
-    pts = [np.asarray(s.position, dtype=np.float64) for s in scene.sensors]
-    nrm = [np.asarray(s.normal, dtype=np.float64) for s in scene.sensors]
-    for g in scene.grids:
-        p = g.points()
-        names.extend(f"{g.name}[{i},{j}]" for i, j in g.indices())
-        pts.extend(p)
-        nrm.extend(np.broadcast_to(g.normal, p.shape))
-    points = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
-    normals = np.asarray(nrm, dtype=np.float64).reshape(-1, 3)
-    normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
-    return names, points, normals
-
-
-def _patch_face(scene: Scene, vertices: NDArray) -> tuple[int, int]:
-    """(surface index, face index) of the face whose plane holds the patch."""
-    n = polygon_normal(vertices)
-    best, best_dist = (-1, -1), np.inf
-    for s, surface in enumerate(scene.surfaces):
-        planes = surface.polyhedron.planes
-        parallel = np.abs(planes[:, :3] @ n) > 1.0 - 1e-6
-        dist = np.max(np.abs(vertices @ planes[:, :3].T + planes[:, 3]), axis=0)
-        dist = np.where(parallel, dist, np.inf)
-        k = int(np.argmin(dist))
-        if dist[k] < best_dist:
-            best, best_dist = (s, k), float(dist[k])
-    if best[0] < 0:
-        raise ExportError("patch: it lies on no face of the room or of a solid")
-    return best
-
-
 def _oriented(vertices: NDArray, normal: NDArray) -> NDArray:
     """The polygon with its vertices counter-clockwise seen from `normal`'s side."""
     v = np.asarray(vertices, dtype=np.float64)
@@ -236,7 +203,8 @@ def _surface_polygons(scene: Scene, patch_lift: float) -> list[_Polygon]:
             out.append(_Polygon(f"{kind}_f{k}", v[::-1].copy() if surface.is_room else v.copy(), surface.face_materials[k]))
     lift = patch_lift * scene.length_scale
     for j, patch in enumerate(scene.patches):
-        s, k = _patch_face(scene, patch.vertices)
+        # drawn on the face that holds it (the scene placed it), facing that face's receiving side
+        s, k = scene.surface_face(patch.face)
         surface = scene.surfaces[s]
         n = surface.polyhedron.planes[k, :3] * (-1.0 if surface.is_room else 1.0)
         out.append(_Polygon(f"patch{j}", _oriented(patch.vertices, n) + lift * n, patch.material))
@@ -424,7 +392,8 @@ def export_radiance(
     if not radius > 0.0:
         raise ArgumentError(f"source_radius must be positive (got {radius})")
     options = _radiance_options(settings)
-    names, points, normals = sensor_targets(scene)
+    targets = scene_targets(scene)
+    names, points, normals = targets.names, targets.points, targets.normals
     mats = _material_ids(scene)
 
     out = [
@@ -600,7 +569,8 @@ def export_mitsuba(
     mesh_dir = f"{stem}_meshes"
     os.makedirs(os.path.join(folder, mesh_dir), exist_ok=True)
     scale = scene.length_scale
-    names, points, normals = sensor_targets(scene)
+    targets = scene_targets(scene)
+    names, points, normals = targets.names, targets.points, targets.normals
     mats = _material_ids(scene)
     esc = saxutils.quoteattr
 

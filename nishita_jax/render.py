@@ -47,8 +47,8 @@ import numpy as np
 from ._tolerance import TOL
 from ._types import Float, Int, NDArray
 from .errors import ArgumentError
-from .geometry import polygon_normal
-from .scene import Camera, Scene, Surface
+from .geometry import inside_polygon, polygon_normal
+from .scene import Camera, Scene, Surface, face_offsets
 
 __all__ = [
     "Hit",
@@ -56,7 +56,6 @@ __all__ = [
     "VIEWS",
     "camera_rays",
     "cast_rays",
-    "surface_face_offsets",
     "face_reflectance",
     "interpolate_indirect",
     "emitted_luminance",
@@ -81,7 +80,7 @@ class Hit:
     surface:     (N,) int, index into the surfaces cast against, -1 for a miss
     face:        (N,) int, face index in that polyhedron, -1 for a miss
     global_face: (N,) int, offsets[surface] + face (see
-                 `surface_face_offsets`), -1 for a miss
+                 `nishita_jax.scene.face_offsets`), -1 for a miss
     """
 
     t: Float[NDArray, " N"]
@@ -194,12 +193,6 @@ def camera_rays(camera: Camera, samples: int) -> tuple[Float[NDArray, "R 3"], Fl
 # ray casting
 
 
-def surface_face_offsets(surfaces: Sequence[Surface]) -> Int[NDArray, " S+1"]:
-    """Cumulative face counts: global face = offsets[surface] + face."""
-    counts = [len(s.polyhedron.faces) for s in surfaces]
-    return np.concatenate([[0], np.cumsum(counts, dtype=np.int64)]).astype(np.int64)
-
-
 def _miss(n: int) -> Hit:
     return Hit(
         t=np.full(n, np.inf),
@@ -270,7 +263,7 @@ def cast_rays(
     n = len(origins)
     if not surfaces or n == 0:
         return _miss(n)
-    offsets = surface_face_offsets(surfaces)
+    offsets = face_offsets(surfaces)
     planes = np.concatenate([s.polyhedron.planes for s in surfaces])
     plane_surface = np.repeat(np.arange(len(surfaces)), np.diff(offsets))
     flip = np.where(np.array([s.is_room for s in surfaces])[plane_surface], -1.0, 1.0)
@@ -322,35 +315,9 @@ def cast_rays(
 # reflectance and indirect light at hit points
 
 
-def _patch_faces(scene: Scene, surfaces: Sequence[Surface], offsets: NDArray) -> list[int]:
-    """The global face each patch lies on (-1 if none: the patch is then ignored)."""
-    scale = scene.length_scale
-    out = []
-    for patch in scene.patches:
-        v = np.asarray(patch.vertices, dtype=np.float64)
-        n = polygon_normal(v)
-        found = -1
-        for s, surf in enumerate(surfaces):
-            pl = surf.polyhedron.planes
-            dist = np.abs(v @ pl[:, :3].T + pl[:, 3]).max(axis=0)
-            par = np.abs(pl[:, :3] @ n) > 1.0 - 1e-9
-            match = np.flatnonzero(par & (dist <= 1e3 * TOL.on_surface * scale))
-            if len(match):
-                found = int(offsets[s] + match[0])
-                break
-        out.append(found)
-    return out
-
-
 def _inside_polygon(points: NDArray, polygon: NDArray, tol: float) -> NDArray:
     """(N,) bool: points (in the polygon's plane) inside the closed convex polygon, within tol (m)."""
-    n = polygon_normal(polygon)
-    a = polygon
-    e = np.roll(polygon, -1, axis=0) - a
-    length = np.linalg.norm(e, axis=1)
-    # signed distance to each edge line, positive inside for CCW about n
-    dist = np.einsum("kj,nkj->nk", np.cross(n, e) / length[:, None], points[:, None, :] - a[None, :, :])
-    return np.all(dist >= -tol, axis=1)
+    return inside_polygon(points, polygon, polygon_normal(polygon), tol)
 
 
 def face_reflectance(scene: Scene) -> Float[NDArray, " F"]:
@@ -364,14 +331,15 @@ def face_reflectance(scene: Scene) -> Float[NDArray, " F"]:
     return np.asarray(rho, dtype=np.float64)
 
 
-def _hit_reflectance(scene: Scene, hit: Hit, face_rho: NDArray, patch_faces: list[int]) -> NDArray:
+def _hit_reflectance(scene: Scene, hit: Hit, face_rho: NDArray) -> NDArray:
+    """(N,) reflectance at each hit: its face's, or that of the patch it lies in (on one of
+    the patch's faces, within ``TOL.on_face``), the later patch winning where patches overlap."""
     rho = np.where(hit.hit, face_rho[np.where(hit.hit, hit.global_face, 0)], 0.0)
-    tol = 1e3 * TOL.on_surface * scene.length_scale
-    # later patches win where patches overlap
-    for patch, gf in zip(scene.patches, patch_faces):
-        on = np.flatnonzero(hit.global_face == gf) if gf >= 0 else np.zeros(0, dtype=np.int64)
+    tol = TOL.on_face * scene.length_scale
+    for patch in scene.patches:
+        on = np.flatnonzero(np.isin(hit.global_face, patch.faces))
         if len(on):
-            inside = _inside_polygon(hit.point[on], np.asarray(patch.vertices, dtype=np.float64), tol)
+            inside = _inside_polygon(hit.point[on], patch.vertices, tol)
             rho[on[inside]] = float(scene.materials[patch.material])
     return rho
 
@@ -547,9 +515,7 @@ def render(
     origins, directions = camera_rays(camera, samples)
     seconds["rays"] += time.perf_counter() - t0
     surfaces = scene.surfaces
-    offsets = surface_face_offsets(surfaces)
     face_rho = face_reflectance(scene) if surfaces else np.zeros(0)
-    patch_faces = _patch_faces(scene, surfaces, offsets)
     occluders = [s.polyhedron for s in scene.solids]
     first_solid = 1 if scene.room is not None else 0
     length_scale = scene.length_scale
@@ -598,7 +564,7 @@ def render(
                 free[idx] += interpolate_indirect(mesh, indirect_unshadowed, gf, p, lookup=lookup)
         seconds["indirect"] += time.perf_counter() - t0
         t0 = time.perf_counter()
-        rho[idx] = _hit_reflectance(scene, hit, face_rho, patch_faces)[on]
+        rho[idx] = _hit_reflectance(scene, hit, face_rho)[on]
         seconds["shading"] += time.perf_counter() - t0
 
     t0 = time.perf_counter()

@@ -26,12 +26,15 @@ gather, the others 0.24 % either way.
 from __future__ import annotations
 
 import dataclasses
+from typing import Sequence
 
 import numpy as np
 
 from ._tolerance import TOL
-from ._types import Float, NDArray
-from .scene import Scene
+from ._types import Bool, Float, Int, NDArray
+from .geometry import inside_polygon, points_inside
+from .mesh import Mesh, interpolation_cells, interpolation_weights, mesh_face_of
+from .scene import Scene, Surface
 
 __all__ = ["NEAR_SURFACE_CELLS", "Targets", "scene_targets", "targets_on_faces", "target_weights", "near_other_surface"]
 
@@ -54,6 +57,10 @@ class Targets:
 
 
 def scene_targets(scene: Scene) -> Targets:
+    """The sensors, then each grid's points: the rows of the CSV and of every export.
+
+    Normals are unit vectors (`Sensor` and `Grid` normalise theirs).
+    """
     names = [s.name for s in scene.sensors]
     pts = [s.position for s in scene.sensors]
     nrm = [s.normal for s in scene.sensors]
@@ -76,23 +83,22 @@ def scene_targets(scene: Scene) -> Targets:
     )
 
 
-def targets_on_faces(scene: Scene, mesh, targets: Targets) -> tuple[NDArray, NDArray, NDArray]:
+def targets_on_faces(scene: Scene, mesh: Mesh, targets: Targets) -> tuple[Int[NDArray, " T"], Int[NDArray, " T"], Bool[NDArray, " T"]]:
     """(mesh face index or -1, owner solid or -1, covered) of each target: a target lies on a
-    face when it is on the face's plane, inside its polygon and its normal looks the
-    same way as the face's receiving side.
+    face when it is on the face's plane and inside its polygon (within ``TOL.on_face``)
+    and its normal looks the same way as the face's receiving side.
 
     A target that looks into a solid (the floor under a desk, a sensor facing
     into a desk top) is `covered`: no light reaches it, and it must not
     interpolate the uncovered mesh points nearby.
     """
-    from .geometry import points_inside
-
     T = len(targets.points)
     face = -np.ones(T, dtype=np.int64)
     owner = -np.ones(T, dtype=np.int64)
-    tol = 1e3 * TOL.on_surface * scene.length_scale
+    tol = TOL.on_face * scene.length_scale
     offset = 1 if scene.room is not None else 0
-    lifted = targets.points + 1e3 * TOL.ray_offset * scene.length_scale * targets.normals
+    offsets = scene.face_offsets()
+    lifted = targets.points + TOL.covered_lift * scene.length_scale * targets.normals
     covered = np.zeros(T, dtype=bool)
     for solid in scene.solids:
         covered |= points_inside(lifted, solid.polyhedron.planes)
@@ -102,33 +108,21 @@ def targets_on_faces(scene: Scene, mesh, targets: Targets) -> tuple[NDArray, NDA
         for k in range(len(poly.faces)):
             n = sign * poly.planes[k, :3]
             dist = (targets.points - poly.vertices[poly.faces[k][0]]) @ n
-            cand = (np.abs(dist) <= tol) & (targets.normals @ n > 0.999)
+            cand = (np.abs(dist) <= tol) & (targets.normals @ n > 1.0 - TOL.same_side)
             if not cand.any():
                 continue
-            polygon = poly.face_polygon(k)
-            edges = np.roll(polygon, -1, axis=0) - polygon
-            inward = np.cross(poly.planes[k, :3], edges)  # for the outward normal, CCW: inward
-            inward /= np.linalg.norm(inward, axis=1, keepdims=True)
-            depth = np.einsum("ek,tek->te", inward, targets.points[:, None, :] - polygon[None])
-            inside = cand & np.all(depth >= -tol, axis=1)
+            inside = cand & inside_polygon(targets.points, poly.face_polygon(k), poly.planes[k, :3], tol)
             if not inside.any():
                 continue
             if s_idx >= offset:
                 owner[inside] = s_idx - offset
-            gf = global_face(scene, s_idx, k)
-            from .mesh import mesh_face_of
-
-            mf = int(mesh_face_of(mesh, np.array([gf]))[0])
+            mf = int(mesh_face_of(mesh, np.array([offsets[s_idx] + k]))[0])
             if mf >= 0:
                 face[inside & ~covered] = mf
     return face, owner, covered
 
 
-def global_face(scene: Scene, surface: int, face: int) -> int:
-    return int(scene.face_offsets()[surface] + face)
-
-
-def _at_node(mesh, idx: NDArray) -> NDArray:
+def _at_node(mesh: Mesh, idx: Int[NDArray, "... 4"]) -> Bool[NDArray, "... 4"]:
     """idx (..., 4) point indices (-1: none): the point exists and stands at its own node."""
     safe = np.maximum(idx, 0)
     grids = mesh.faces
@@ -138,11 +132,12 @@ def _at_node(mesh, idx: NDArray) -> NDArray:
     ev = np.array([g.ev * g.wv for g in grids])[f]
     node = origin + mesh.node[safe][..., :1] * eu + mesh.node[safe][..., 1:] * ev
     size = np.array([max(g.wu, g.wv) for g in grids])[f]
-    return (idx >= 0) & (np.linalg.norm(mesh.points[safe] - node, axis=-1) <= 1e-6 * size)
+    return (idx >= 0) & (np.linalg.norm(mesh.points[safe] - node, axis=-1) <= TOL.at_node * size)
 
 
-def off_edges(surfaces, points: Float[NDArray, "T 3"], normals: Float[NDArray, "T 3"], *, length_scale: float) -> Float[NDArray, "T 3"]:
-    """`points` moved 1e-6 of the length scale off every face plane through them but their own.
+def off_edges(surfaces: Sequence[Surface], points: Float[NDArray, "T 3"], normals: Float[NDArray, "T 3"], *,
+              length_scale: float) -> Float[NDArray, "T 3"]:
+    """`points` moved ``TOL.edge_step`` of the length scale off every face plane through them but their own.
 
     A point exactly on an edge lies in the plane of the adjacent face, which
     it then sees edge-on: the gather's exact factor of that face is 0 there
@@ -160,13 +155,14 @@ def off_edges(surfaces, points: Float[NDArray, "T 3"], normals: Float[NDArray, "
         # a face's plane counts only where the point is on the surface itself (for a
         # solid: not outside it), not where the plane merely extends through it
         on = np.all(f <= tol, axis=1, keepdims=True)
-        through = on & (np.abs(f) <= tol) & (np.abs(nrm @ planes[:, :3].T) < 1.0 - 1e-9)
+        through = on & (np.abs(f) <= tol) & (np.abs(nrm @ planes[:, :3].T) < 1.0 - TOL.parallel_normal)
         free = -planes[:, :3] if surf.is_room else planes[:, :3]
         move += through.astype(np.float64) @ free
-    return pts + 10.0 * TOL.ray_offset * length_scale * move
+    return pts + TOL.edge_step * length_scale * move
 
 
-def near_other_surface(surfaces, points: Float[NDArray, "T 3"], reach: Float[NDArray, " T"], *, length_scale: float) -> NDArray:
+def near_other_surface(surfaces: Sequence[Surface], points: Float[NDArray, "T 3"], reach: Float[NDArray, " T"], *,
+                       length_scale: float) -> Bool[NDArray, " T"]:
     """Is each point closer than `reach` to a surface other than the one(s) it lies on?
 
     The distance to a convex solid is bounded below by its largest plane
@@ -175,7 +171,7 @@ def near_other_surface(surfaces, points: Float[NDArray, "T 3"], reach: Float[NDA
     which costs a gather and nothing in accuracy.
     """
     pts = np.asarray(points, dtype=np.float64)
-    tol = 1e3 * TOL.on_surface * length_scale
+    tol = TOL.on_face * length_scale
     near = np.zeros(len(pts), dtype=bool)
     for surf in surfaces:
         planes = surf.polyhedron.planes
@@ -202,7 +198,6 @@ def target_weights(mesh, positions: Float[NDArray, "n 3"], targets: Targets, tar
     over the mesh points they see.
     """
     from .formfactor import gather_matrix
-    from .mesh import interpolation_cells, interpolation_weights
     from .visibility import visibility_to_points
 
     T = len(targets.points)

@@ -11,9 +11,9 @@ import pytest
 
 from nishita_jax.errors import ArgumentError
 from nishita_jax import bench
-from nishita_jax.export import sensor_targets
 from nishita_jax.pipeline import evaluate, prepare
 from nishita_jax.scene import AreaLight
+from nishita_jax.sensors import scene_targets
 from nishita_jax.scenefile import scene_from_dict, scene_to_dict
 
 
@@ -103,7 +103,8 @@ def test_peer_compatible_keeps_the_direct_light():
 
 def test_surface_grid_scene_covers_every_face():
     scene = bench.surface_grid_scene(bench._example("closed-room"), spacing=0.5, workplane=1.0, height=0.8)
-    names, pts, nrm = sensor_targets(scene)
+    targets = scene_targets(scene)
+    pts, nrm = targets.points, targets.normals
     # 4 x 3 x 2.5 m at 0.5 m: 2 (8 x 6) + 2 (8 x 5) + 2 (6 x 5) cell centres, plus a 4 x 3 workplane
     assert len(pts) == 2 * 48 + 2 * 40 + 2 * 30 + 12
     assert not bench._inside_solids(scene, pts, nrm).any()

@@ -34,11 +34,17 @@ from nishita_jax.export import (
     export_radiance,
     run_mitsuba,
     run_radiance,
-    sensor_targets,
 )
 from nishita_jax.geometry import box_polyhedron, polygon_area, polygon_normal
 from nishita_jax.scene import IESPointLight, Scene, Sensor, Surface
 from nishita_jax.scenefile import load_scene, scene_from_dict
+from nishita_jax.sensors import scene_targets
+
+
+def _targets(scene):
+    """(names, points, normals) of the export's targets: the scene's (`scene_targets`), the CSV rows."""
+    t = scene_targets(scene)
+    return list(t.names), t.points, t.normals
 
 
 def _have_radiance() -> bool:
@@ -203,16 +209,17 @@ def ies_scene(tmp_path, aim, c0, sensors, multiplier=1.5, header="IESNA:LM-63-20
 # ----------------------------------------------------------------------------- the written files (no peer needed)
 
 
-def test_targets_in_csv_order():
+def test_targets_in_csv_order(tmp_path):
+    """The exported points are the solve CSV's rows (`scene_targets`, the one list of targets), unit normals."""
     from nishita_jax.cli import example_path
-    from nishita_jax.sensors import scene_targets
 
     scene = load_scene(example_path("computer-room"))
-    names, points, normals = sensor_targets(scene)
+    files = export_radiance(scene, tmp_path)
     ref = scene_targets(scene)
-    assert names == list(ref.names)
-    np.testing.assert_array_equal(points, ref.points)
-    np.testing.assert_allclose(normals, ref.normals, atol=1e-15)
+    with open(files["names"]) as fh:
+        assert fh.read().splitlines() == list(ref.names)
+    np.testing.assert_array_equal(np.loadtxt(files["points"]).reshape(-1, 6), np.hstack([ref.points, ref.normals]))
+    np.testing.assert_allclose(np.linalg.norm(ref.normals, axis=1), 1.0, rtol=1e-15)
 
 
 def test_radiance_files_orientation_and_units(tmp_path):
@@ -249,7 +256,7 @@ def test_radiance_files_orientation_and_units(tmp_path):
             for v in pieces:
                 np.testing.assert_allclose(polygon_normal(v), light.normal, atol=1e-12)
     assert n_area > 0
-    names, points, normals = sensor_targets(scene)
+    names, points, normals = _targets(scene)
     np.testing.assert_array_equal(np.loadtxt(files["points"]).reshape(-1, 6), np.hstack([points, normals]))
     with open(files["names"]) as fh:
         assert fh.read().splitlines() == names
@@ -303,7 +310,7 @@ def test_mitsuba_files(tmp_path):
     path = export_mitsuba(scene, tmp_path / "room.xml", spp=16)
     root = ET.parse(path).getroot()
     meters = root.findall("sensor")
-    names, points, normals = sensor_targets(scene)
+    names, points, normals = _targets(scene)
     assert [m.get("id") for m in meters] == [f"point{k:05d}" for k in range(len(names))]
     assert all(m.find("sampler/integer").get("value") == "16" for m in meters)
     for m, n in zip(meters, normals):
@@ -466,7 +473,7 @@ def test_radiance_ies_through_ies2rad(tmp_path, aim, c0, header, ballast_lamp):
         assert "ies2rad" in fh.read()
     lux, _ = run_radiance(folder, ab=0)
     light = scene.lights[0]
-    _, pts, nrm = sensor_targets(scene)
+    _, pts, nrm = _targets(scene)
     d = pts - light.position
     r = np.linalg.norm(d, axis=1)
     u = d / r[:, None]
@@ -536,7 +543,7 @@ POINT_IN_ROOM = {"type": "point", "position": [1.5, 1.2, 1.8], "intensity": 500.
 
 
 def point_direct(scene):
-    _, pts, nrm = sensor_targets(scene)
+    _, pts, nrm = _targets(scene)
     d = np.asarray(POINT_IN_ROOM["position"]) - pts
     return 500.0 * np.einsum("ij,ij->i", d, nrm) / np.linalg.norm(d, axis=1) ** 3
 
@@ -569,7 +576,7 @@ def test_radiance_illum_versus_light(tmp_path):
     (illum), or at both sides (light); the contract lets them through.  Measured: -3 % and -9 %."""
     panel = {"type": "area", "vertices": [[1.2, 1.0, 2.0], [1.2, 2.0, 2.0], [2.8, 2.0, 2.0], [2.8, 1.0, 2.0]], "luminance": 2000.0}
     scene, weights = uniform_room(panel)
-    _, pts, nrm = sensor_targets(scene)
+    _, pts, nrm = _targets(scene)
     exact_direct = np.array([face_illuminance(panel["vertices"], 2000.0, p, n, n=96) if p[2] < 2.0 else 0.0 for p, n in zip(pts, nrm)])
     expected = flux_balance(scene, weights, bounces=10)
     got = {}
@@ -655,7 +662,7 @@ def test_mitsuba_panel_is_transparent(tmp_path):
     _mitsuba()
     panel = {"type": "area", "vertices": [[1.2, 1.0, 2.0], [1.2, 2.0, 2.0], [2.8, 2.0, 2.0], [2.8, 1.0, 2.0]], "luminance": 2000.0}
     scene, weights = uniform_room(panel)
-    _, pts, nrm = sensor_targets(scene)
+    _, pts, nrm = _targets(scene)
     exact_direct = np.array([face_illuminance(panel["vertices"], 2000.0, p, n, n=96) if p[2] < 2.0 else 0.0 for p, n in zip(pts, nrm)])
     lux, _ = run_mitsuba(export_mitsuba(scene, tmp_path / "panel.xml"), spp=256)
     rel = weights @ (lux - exact_direct) / weights.sum() / flux_balance(scene, weights) - 1

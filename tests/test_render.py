@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 from nishita_jax.errors import ArgumentError
 from nishita_jax import render as R
 from nishita_jax.geometry import box_polyhedron
-from nishita_jax.scene import Camera, Patch, PointLight, Scene, Surface
+from nishita_jax.scene import Camera, Patch, PointLight, Scene, Surface, face_offsets
 
 HAVE_SHADOWS = importlib.util.find_spec("nishita_jax.shadows") is not None
 HAVE_MESH = importlib.util.find_spec("nishita_jax.mesh") is not None
@@ -286,7 +286,7 @@ def test_cast_rays_matches_slab_reference(rng, with_room):
     np.testing.assert_array_equal(hit.surface, s_ref)
     np.testing.assert_array_equal(hit.face, f_ref)
     np.testing.assert_allclose(hit.t, t_ref, rtol=1e-12)
-    offsets = R.surface_face_offsets(surf)
+    offsets = face_offsets(surf)
     np.testing.assert_array_equal(hit.global_face, np.where(s_ref >= 0, offsets[np.maximum(s_ref, 0)] + f_ref, -1))
     h = hit.hit
     if with_room:
@@ -506,6 +506,25 @@ def test_patch_reflectance_and_owner_and_unshadowed():
     expected = pic.direct + np.where(hit.global_face == WALL_FACE, 9.0, 0.0).reshape(18, 24)
     np.testing.assert_allclose(pic.unshadowed, expected, rtol=1e-14)
     assert pic.rgb.shape[0] > 2 * 18 and pic.rgb.shape[1] > 2 * 24
+
+
+def test_a_patch_on_the_second_of_two_coplanar_faces_is_drawn():
+    """Regression: render placed each patch on the first face whose plane held it, so a board on
+    the second of two desks of one height was drawn in the desk's material.  The scene places
+    patches once (`Patch.faces`) and render reads them."""
+    from nishita_jax.scenefile import scene_from_dict
+
+    scene = scene_from_dict({
+        "materials": {"wall": 0.5, "desk": 0.4, "board": 0.1},
+        "room": {"min": [0, 0, 0], "max": [4, 3, 2.5], "material": "wall"},
+        "solid": [{"name": "a", "min": [0.5, 1, 0], "max": [1.5, 2, 0.75], "material": "desk"},
+                  {"name": "b", "min": [2.5, 1, 0], "max": [3.5, 2, 0.75], "material": "desk"}],
+        "patch": [{"vertices": [[2.8, 1.2, 0.75], [3.2, 1.2, 0.75], [3.2, 1.8, 0.75], [2.8, 1.8, 0.75]], "material": "board"}],
+    })
+    assert scene.patches[0].faces == (scene.face_offsets()[2] + 5,)
+    down = np.array([[0, 0, -1.0]] * 3)
+    hit = R.cast_rays(scene.surfaces, np.array([[3.0, 1.5, 2.0], [1.0, 1.5, 2.0], [2.6, 1.5, 2.0]]), down)
+    np.testing.assert_array_equal(R._hit_reflectance(scene, hit, R.face_reflectance(scene)), [0.1, 0.4, 0.4])
 
 
 def test_render_never_returns_nan_when_rays_miss():

@@ -68,7 +68,7 @@ def _own_monte_carlo(scene, prepared, result, k, rays=20000, seed=0):
     """E_indirect at sensor k by cosine-weighted rays that read nishita-jax's own surfaces:
     rho (exact direct + interpolated indirect) / pi at each hit; no mesh, no form factor."""
     from nishita_jax.pipeline import _owner_of_points
-    from nishita_jax.render import _hit_reflectance, _patch_faces, cast_rays, face_reflectance, interpolate_indirect, surface_face_offsets
+    from nishita_jax.render import _hit_reflectance, cast_rays, face_reflectance, interpolate_indirect
     from nishita_jax.shadows import direct_illuminance
 
     s = scene.sensors[k]
@@ -85,7 +85,7 @@ def _own_monte_carlo(scene, prepared, result, k, rays=20000, seed=0):
     direct = direct_illuminance(hit.point, hit.normal, scene.lights, [x.polyhedron for x in scene.solids],
                                 owner=_owner_of_points(scene, hit.surface), length_scale=scene.length_scale)
     e = np.asarray(direct.total) + interpolate_indirect(prepared.mesh, result.mesh_indirect, hit.global_face, hit.point)
-    rho = _hit_reflectance(scene, hit, face_reflectance(scene), _patch_faces(scene, scene.surfaces, surface_face_offsets(scene.surfaces)))
+    rho = _hit_reflectance(scene, hit, face_reflectance(scene))
     value = rho * e
     return value.mean(), value.std() / np.sqrt(rays)
 
@@ -157,3 +157,53 @@ def test_a_grid_point_beside_a_solid_gathers_and_reads_what_a_sensor_there_reads
     assert 2 in gathered and 3 not in gathered  # the grid point beside the desk gathers, the open one interpolates
     np.testing.assert_allclose(r.target_indirect[2], r.target_indirect[0], rtol=1e-12)
     assert r.target_indirect[3] == pytest.approx(r.target_indirect[1], rel=0.02)
+
+
+FAR = {"name": "far away", "position": [1e6, 0.0, 0.0], "normal": [0, 0, 1]}
+NEAR = [{"name": "desk top", "position": [0.9, 0.9, 0.7], "normal": [0, 0, 1]},
+        {"name": "floor", "position": [1.7, 1.3, 0.0], "normal": [0, 0, 1]}]
+FLOOR = {"name": "floor", "origin": [0.1, 0.1, 0.0], "u": [2.8, 0, 0], "v": [0, 2.3, 0], "nu": 8, "nv": 6}
+
+
+def _far_pair():
+    a, b = desk_room(NEAR, grid=[FLOOR]), desk_room(NEAR + [FAR], grid=[FLOOR])
+    pa, pb = prepare(a), prepare(b)
+    keep = np.array([n != FAR["name"] for n in pb.targets.names])
+    return (a, pa), (b, pb), keep
+
+
+def test_a_sensor_far_away_changes_no_tolerance_and_nothing_the_geometry_decides():
+    """Regression: one extra sensor 1,000 km away made the length scale (the unit of every
+    tolerance) 1,000 km: a floor grid point moved by up to 72 %, a desk's shadow disappeared.
+    The length scale is the geometry's (surfaces and sources), so the mesh, the direct light,
+    which target lies on which face and which gathers stay bit for bit as they were."""
+    (a, pa), (b, pb), keep = _far_pair()
+    assert a.length_scale == b.length_scale
+    np.testing.assert_array_equal(pa.mesh.points, pb.mesh.points)
+    np.testing.assert_array_equal(pa.mesh.area, pb.mesh.area)
+    np.testing.assert_array_equal(np.asarray(pa.arrays.direct_mesh), np.asarray(pb.arrays.direct_mesh))
+    np.testing.assert_array_equal(np.asarray(pa.arrays.direct_targets), np.asarray(pb.arrays.direct_targets)[:, keep])
+    np.testing.assert_array_equal(np.asarray(pa.arrays.bilinear_weight), np.asarray(pb.arrays.bilinear_weight)[keep])
+    np.testing.assert_array_equal(np.asarray(pa.arrays.bilinear_index), np.asarray(pb.arrays.bilinear_index)[keep])
+    gathered_b = np.asarray(pb.arrays.gather_targets)
+    new_index = np.cumsum(keep) - 1  # a target's index once the far one is dropped
+    assert list(np.asarray(pa.arrays.gather_targets)) == list(new_index[gathered_b[keep[gathered_b]]])
+    fa, oa, ca = targets_on_faces(a, pa.mesh, pa.targets)
+    fb, ob, cb = targets_on_faces(b, pb.mesh, pb.targets)
+    np.testing.assert_array_equal(fa, fb[keep])
+    np.testing.assert_array_equal(ca, cb[keep])
+    ra, rb = evaluate(pa), evaluate(pb)
+    np.testing.assert_array_equal(ra.mesh_total, rb.mesh_total)
+    np.testing.assert_array_equal(ra.target_direct, rb.target_direct[keep])
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "formfactor.gather_matrix measures its own length scale from the mesh points *and the targets* "
+    "(`_length_scale(points, targets)`, `_length_scale(points, cells.poly, targets)`), not the scene's: "
+    "a sensor 1,000 km away makes its near-plane eps 1 mm and moves gathered floor points beside the "
+    "desk by up to 22 %.  With that scale taken from the mesh alone the change is rounding (3e-16). "
+    "For the formfactors package: gather_matrix should take the scene's length_scale."))
+def test_a_sensor_far_away_changes_no_other_result():
+    (a, pa), (b, pb), keep = _far_pair()
+    ra, rb = evaluate(pa), evaluate(pb)
+    np.testing.assert_array_equal(ra.target_indirect, rb.target_indirect[keep])

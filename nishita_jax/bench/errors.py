@@ -44,14 +44,15 @@ def sphere_reference(scene) -> tuple[Float[NDArray, " T"], str]:
     indirect part is the flux balance of a closed enclosure of uniform
     reflectance, exact for the mean and uniform on a sphere.
     """
-    from ..export import sensor_targets
+    from ..sensors import scene_targets
     from ..scene import PointLight
 
     rhos = {scene.materials[m] for m in scene.room.face_materials}
     if len(rhos) != 1 or scene.solids or not all(isinstance(l, PointLight) for l in scene.lights):
         raise ArgumentError("sphere_reference: needs one reflectance, no solids and point sources only")
     rho = rhos.pop()
-    _, p, n = sensor_targets(scene)
+    targets = scene_targets(scene)
+    p, n = targets.points, targets.normals
     direct = np.zeros(len(p))
     for light in scene.lights:
         d = light.position - p

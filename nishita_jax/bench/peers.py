@@ -50,7 +50,7 @@ def _ladders(quick: bool, problem: str) -> dict:
 
 
 def suite_peers(bench: Bench, only: Sequence[str] | None = None) -> None:
-    from ..export import sensor_targets
+    from ..sensors import scene_targets
 
     for problem, scene, dropped, how in _peer_scenes(bench.quick):
         if only is not None and problem not in only:
@@ -60,7 +60,7 @@ def suite_peers(bench: Bench, only: Sequence[str] | None = None) -> None:
         print(f"\n# peers: {problem} (load {_load()})")
         lad = _ladders(bench.quick, problem)
         path = _write_scene(bench, problem, scene)
-        n = len(sensor_targets(scene)[0])
+        n = len(scene_targets(scene).names)
         rows = _nishita_rows(bench, problem, path, n, lad["widths"], lad["methods"], lad["x64"], f32_widths=lad.get("f32_widths"))
         rows += _radiance_rows(bench, problem, scene, n, lad["radiance"], repeats=1 if bench.quick else 2)
         rows += _mitsuba_rows(bench, problem, scene, n, lad["mitsuba"], repeats=1 if bench.quick else 2)
@@ -115,11 +115,12 @@ def _flux_balance_rows(scene, rows: list[Row]) -> list[dict]:
 
 def _shipped_mismatch(bench: Bench, problem: str, compat, reference: NDArray) -> dict:
     """How far the peers are from nishita-jax on the shipped scene (no peer_compatible change)."""
-    from ..export import export_mitsuba, export_radiance, sensor_targets
+    from ..export import export_mitsuba, export_radiance
+    from ..sensors import scene_targets
 
     shipped = dataclasses.replace(_example(problem), grids=(), camera=None)
-    names = sensor_targets(shipped)[0]
-    keep = np.array([nm in set(sensor_targets(compat)[0]) for nm in names])
+    names = scene_targets(shipped).names
+    keep = np.array([nm in set(scene_targets(compat).names) for nm in names])
     nj = evaluate(prepare(shipped, width=0.15)).sensor_total
     out = {"nishita-jax w=0.15 on the shipped scene vs the compatible reference (RMS)": _rms(relative_errors(nj[keep], reference))}
     if bench.peers.get("radiance"):

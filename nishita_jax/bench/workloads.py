@@ -117,11 +117,12 @@ def _w2_scene(bench: Bench):
 def suite_w2(bench: Bench, subset: int = 200, widths: Sequence[float | None] = (0.45, 0.3, None, 0.2, 0.15, 0.12),
              rad_ads: Sequence[int] = (256, 1024, 4096), mit_spps: Sequence[int] = (1024, 16384, 262144)) -> None:
     """W2: calculation surfaces, tens of thousands of points."""
-    from ..export import sensor_targets
+    from ..sensors import scene_targets
 
     print(f"\n# W2 calculation surfaces (load {_load()})")
     scene = _w2_scene(bench)
-    names, pts, nrm = sensor_targets(scene)
+    targets = scene_targets(scene)
+    pts, nrm = targets.points, targets.normals
     total = len(pts)
     # points inside solids, and points behind a source that peer_compatible moved off its face
     # (the peers' meters would look through the source), are solved but not compared
