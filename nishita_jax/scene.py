@@ -38,7 +38,7 @@ from . import rules
 from ._polyclip import clip_halfspaces, pad_polygons, polygon_area_batch
 from ._tolerance import TOL
 from ._types import Float, Int, NDArray
-from .errors import SceneError
+from .errors import ArgumentError, SceneError
 from .geometry import ConvexPolyhedron, inside_polygon, polygon_area, polygon_normal
 
 __all__ = [
@@ -122,7 +122,7 @@ class Patch:
     def face(self) -> int:
         """The global id of the face that holds the patch."""
         if not self.faces:
-            raise SceneError("patch: not placed on a face yet (a Scene places its patches)")
+            raise ArgumentError("Patch.face: the patch is not placed on a face yet (a Scene places its patches)")
         return self.faces[0]
 
     def check(self, where: str, materials: Mapping[str, float]) -> None:

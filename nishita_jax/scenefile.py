@@ -124,10 +124,7 @@ class _Table:
             if default is not None:
                 return default
             raise self.err(key, "missing")
-        value = self.data[key]
-        if not isinstance(value, int):  # a TOML float such as 2.0 is not a count
-            raise self.err(key, f"must be an integer, not {rules.kind(value)}")
-        return rules.integer(value, lambda m: self.err(key, m), lo=lo, hi=hi)
+        return rules.integer(self.data[key], lambda m: self.err(key, m), lo=lo, hi=hi)
 
     def string(self, key: str, default: str | None = None) -> str:
         if key not in self.data:

@@ -268,6 +268,7 @@ def test_patches_are_placed_once_on_every_face_they_lie_on():
     faces it overlaps (a rug under a desk also lies on the desk's underside)."""
     import dataclasses
 
+    from nishita_jax.errors import ArgumentError
     from nishita_jax.scene import Patch
 
     d = copy.deepcopy(BASE)
@@ -286,7 +287,7 @@ def test_patches_are_placed_once_on_every_face_they_lie_on():
     assert again.patches[0].faces == rug.faces
     moved = dataclasses.replace(scene, solids=(), patches=scene.patches[:2])
     assert moved.patches[1].faces == (off[0] + 4,)
-    with pytest.raises(SceneError, match="not placed"):
+    with pytest.raises(ArgumentError, match="not placed"):
         Patch(rug.vertices, "rug").face
 
 
