@@ -18,7 +18,7 @@ from .formfactor import DenseFormFactors, TiledFormFactors, gather_matrix, make_
 from .geometry import ConvexPolyhedron, box_polyhedron, hull_polyhedron
 from .ies import Photometry, load_ies, parse_ies
 from .lights import DirectResult, Light, direct_illuminance
-from .mesh import FaceGrid, Mesh, build_mesh, default_width, interpolation_weights
+from .mesh import FaceGrid, Mesh, MeshStats, build_mesh, default_width, interpolation_weights
 from .pipeline import Prepared, Result, evaluate, illuminance_model, prepare, render_scene, solve_scene
 from .warmstart import ReflectanceBasis, reflectance_basis
 from .scene import (
@@ -102,6 +102,7 @@ __all__ = [
     "LinearSolve",
     "Mesh",
     "MeshSettings",
+    "MeshStats",
     "Patch",
     "PointLight",
     "PolyhedronLight",

@@ -19,7 +19,8 @@ import numpy as np
 
 from ._types import Float, NDArray
 from .errors import SceneError
-from .geometry import ConvexPolyhedron, convex_polygon_problem
+from . import rules
+from .geometry import ConvexPolyhedron
 from .ies import c0_across_aim
 
 __all__ = [
@@ -148,12 +149,8 @@ def ies_c0(value: object, key: str, err: FieldError, earlier: Mapping[str, objec
 
 
 def convex_polygon(value: object, key: str, err: FieldError, earlier: Mapping[str, object]) -> Float[NDArray, "m 3"]:
-    """A planar convex polygon with an area (`geometry.convex_polygon_problem`)."""
-    out = _array(value, key, err, 2)
-    problem = convex_polygon_problem(out)
-    if problem is not None:
-        raise err(key, problem)
-    return out
+    """A planar convex polygon with an area (`rules.polygon`, as for a patch)."""
+    return rules.polygon(_array(value, key, err, 2), lambda message: err(key, message))
 
 
 def instance_of(kind: type, what: str) -> Rule:

@@ -22,8 +22,9 @@ from typing import Sequence
 
 import numpy as np
 
+from ._polyclip import clip_by_values
 from ._tolerance import TOL
-from ._types import Float, Int, NDArray
+from ._types import Bool, Float, Int, NDArray
 from .errors import GeometryError
 
 __all__ = [
@@ -36,11 +37,10 @@ __all__ = [
     "polygon_area",
     "polygon_plane_deviation",
     "polygon_is_convex",
-    "convex_polygon_problem",
     "clip_polygon",
+    "inside_polygon",
     "points_inside",
     "ray_polyhedron_hits",
-    "in_convex_polygon",
     "segments_blocked",
     "plane_basis",
 ]
@@ -188,9 +188,9 @@ def hull_polyhedron(points: Float[NDArray, "N 3"]) -> ConvexPolyhedron:
     centre = points.mean(axis=0)
     try:
         hull = ConvexHull((points - centre) / scale)
-    except QhullError as exc:
+    except QhullError:
         raise GeometryError("the points are flat or collinear: they enclose no volume") from None
-    if hull.volume < 1e-12:
+    if hull.volume < TOL.hull_volume:
         raise GeometryError("the points enclose no volume")
     # merge hull facets that share a plane
     eq = hull.equations
@@ -198,7 +198,7 @@ def hull_polyhedron(points: Float[NDArray, "N 3"]) -> ConvexPolyhedron:
     plane_rows: list[np.ndarray] = []
     for s, row in enumerate(eq):
         for k, ref in enumerate(plane_rows):
-            if np.abs(row[:3] @ ref[:3] - 1.0) < 1e-9 and abs(row[3] - ref[3]) < 1e-9:
+            if np.abs(row[:3] @ ref[:3] - 1.0) < TOL.hull_coplanar and abs(row[3] - ref[3]) < TOL.hull_coplanar:
                 faces_of_plane[k].append(s)
                 break
         else:
@@ -225,7 +225,7 @@ def hull_polyhedron(points: Float[NDArray, "N 3"]) -> ConvexPolyhedron:
         m = len(f)
         for i in range(m):
             a, b, c = vertices[f[i - 1]], vertices[f[i]], vertices[f[(i + 1) % m]]
-            if np.linalg.norm(np.cross(b - a, c - b)) > 1e-12 * scale**2:
+            if np.linalg.norm(np.cross(b - a, c - b)) > TOL.hull_collinear * scale**2:
                 keep.append(f[i])
         if len(keep) >= 3:
             clean.append(keep)
@@ -292,7 +292,7 @@ def polygon_plane_deviation(vertices: Float[NDArray, "m 3"]) -> float:
     return float(np.max(np.abs((p - p.mean(axis=0)) @ n)))
 
 
-def polygon_is_convex(vertices: Float[NDArray, "m 3"], rel_tol: float = 1e-9) -> bool:
+def polygon_is_convex(vertices: Float[NDArray, "m 3"], rel_tol: float = TOL.convex_turn) -> bool:
     """True if every turn goes the same way round the Newell normal (no reflex corner)."""
     p = np.asarray(vertices, dtype=np.float64)
     n = polygon_normal(p)
@@ -304,57 +304,38 @@ def polygon_is_convex(vertices: Float[NDArray, "m 3"], rel_tol: float = 1e-9) ->
     return bool(np.all(turns > -rel_tol * scale))
 
 
-def convex_polygon_problem(vertices: Float[NDArray, "m 3"]) -> str | None:
-    """What keeps `vertices` (m, 3) from being a planar convex polygon with an area, in words; None if nothing.
-
-    The one test of the package for a polygon given by the user (a patch, an
-    area source): the scene reader puts the table and key before the words,
-    a light built in Python its class and field.
-    """
-    vertices = np.asarray(vertices, dtype=np.float64)
-    if len(vertices) < 3:
-        return f"a polygon needs at least 3 vertices (got {len(vertices)})"
-    size = float(np.max(np.linalg.norm(vertices - vertices.mean(axis=0), axis=1)))
-    try:
-        polygon_normal(vertices)
-    except GeometryError:
-        return "polygon has no area (its vertices are collinear or coincide)"
-    if polygon_area(vertices) <= (1e-9 * size) ** 2:
-        return "polygon has no area (its vertices are collinear or coincide)"
-    dev = polygon_plane_deviation(vertices)
-    if dev > TOL.planar * 2 * size:
-        return f"polygon is not planar ({_length(dev)} off its plane)"
-    if not polygon_is_convex(vertices):
-        return "polygon is not convex (or has repeated vertices); split it into convex pieces"
-    return None
-
-
-def _length(x: float) -> str:
-    if x >= 1.0:
-        return f"{x:.3g} m"
-    if x >= 1e-3:
-        return f"{x * 1e3:.3g} mm"
-    return f"{x * 1e6:.3g} µm"
-
-
 def clip_polygon(polygon: Float[NDArray, "m 3"], plane: Float[NDArray, " 4"]) -> Float[NDArray, "k 3"] | None:
-    """The part of a convex polygon with F(plane, x) <= 0 (Sutherland-Hodgman), or None."""
+    """The part of a convex polygon with F(plane, x) <= 0 (Sutherland-Hodgman), or None.
+
+    (m, 3) in, (k, 3) out; the clipping itself is `_polyclip.clip_by_values`,
+    the package's one Sutherland-Hodgman.
+    """
     p = np.asarray(polygon, dtype=np.float64)
     s = p @ plane[:3] + plane[3]
     if np.all(s <= 0.0):
         return p
     if np.all(s >= 0.0):
         return None
-    out = []
-    m = len(p)
-    for i in range(m):
-        j = (i + 1) % m
-        if s[i] <= 0.0:
-            out.append(p[i])
-        if (s[i] < 0.0 < s[j]) or (s[j] < 0.0 < s[i]):
-            t = s[i] / (s[i] - s[j])
-            out.append(p[i] + t * (p[j] - p[i]))
-    return np.array(out) if len(out) >= 3 else None
+    out, count = clip_by_values(p[None], np.array([len(p)]), s[None])
+    return out[0, : count[0]] if count[0] >= 3 else None
+
+
+def inside_polygon(
+    points: Float[NDArray, "N 3"], polygon: Float[NDArray, "m 3"], normal: Float[NDArray, " 3"], tol: float
+) -> Bool[NDArray, " N"]:
+    """(N,) bool: points (near the polygon's plane) inside the closed convex polygon, within tol.
+
+    polygon: (m, 3), counter-clockwise about the unit `normal`; tol in metres,
+    measured in the plane from each edge's line.  The one test of "this point
+    is in that polygon" for patches on faces, targets on faces and ray hits
+    in patches.
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    edges = np.roll(polygon, -1, axis=0) - polygon
+    inward = np.cross(normal, edges)
+    inward /= np.linalg.norm(inward, axis=1, keepdims=True)
+    depth = np.einsum("ek,nek->ne", inward, p[:, None, :] - polygon[None, :, :])
+    return np.all(depth >= -tol, axis=1)
 
 
 def points_inside(
@@ -394,17 +375,6 @@ def ray_polyhedron_hits(
     if from_inside:
         return np.where(ok, t_out, np.inf), f_out
     return np.where(ok, t_in, np.inf), f_in
-
-
-def in_convex_polygon(points: Float[NDArray, "N 3"], polygon: Float[NDArray, "m 3"], tol: float) -> NDArray:
-    """(N,) bool: points (in the polygon's plane) inside the closed convex polygon, within tol (m)."""
-    n = polygon_normal(polygon)
-    a = polygon
-    e = np.roll(polygon, -1, axis=0) - a
-    length = np.linalg.norm(e, axis=1)
-    # signed distance to each edge line, positive inside for CCW about n
-    dist = np.einsum("kj,nkj->nk", np.cross(n, e) / length[:, None], points[:, None, :] - a[None, :, :])
-    return np.all(dist >= -tol, axis=1)
 
 
 def segments_blocked(

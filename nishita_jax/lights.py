@@ -46,7 +46,7 @@ from ._tolerance import TOL
 from ._types import Bool, Float, Int, NDArray
 from .direct import point_illuminance, polygon_illuminance, polyhedron_illuminance, segment_illuminance
 from .errors import ArgumentError, IESError
-from .geometry import ConvexPolyhedron, in_convex_polygon, polygon_area, polygon_normal, ray_polyhedron_hits
+from .geometry import ConvexPolyhedron, inside_polygon, polygon_area, polygon_normal, ray_polyhedron_hits
 from .ies import Photometry, c0_across_aim, ies_candela_toward, load_ies
 from .penumbra import polygon_source_shadowed
 from .shadows import Shadowed, linear_source_shadowed, point_source_shadowed
@@ -369,7 +369,7 @@ class AreaLight(Light):
         facing = den < 0.0  # the ray meets the emitting (counter-clockwise) side
         t = np.where(facing, ((v[0] - origins) @ n) / np.where(facing, den, -1.0), np.inf)
         ahead = np.flatnonzero(facing & (t > 0.0) & (t <= nearest))
-        inside = in_convex_polygon(origins[ahead] + t[ahead, None] * directions[ahead], v, TOL.on_surface * length_scale)
+        inside = inside_polygon(origins[ahead] + t[ahead, None] * directions[ahead], v, n, TOL.on_surface * length_scale)
         return Seen(ahead[inside], t[ahead[inside]], float(self.luminance))
 
     def to_dict(self) -> dict[str, object]:
