@@ -113,7 +113,7 @@ class Tolerance:
     #: rounding of a silhouette plane through a point that close to an edge
     #: (1e-16 / this) and the error of taking the face's plane (this); 10
     #: on_surface.
-    on_face: float = 10.0 * 1e-9
+    apex_on_face: float = 10.0 * 1e-9
     #: relative to the length scale: solids are shrunk by this before a linear
     #: source's hidden intervals are cut, so that a segment that only grazes a
     #: face or starts on it is not blocked; the intervals move by about as
@@ -123,7 +123,7 @@ class Tolerance:
     parallel_lines: float = 1e-14
     #: a plane whose trace on the source plane has a normal shorter than this
     #: (the sine of their angle) is parallel to the source plane.
-    parallel_plane: float = 1e-12
+    parallel_source_plane: float = 1e-12
     #: relative to the length scale: an occluder nearer its source than this
     #: gets no penumbra volume (every point near it takes the exact path).
     touch: float = 1e-6

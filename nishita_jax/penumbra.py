@@ -37,7 +37,7 @@ The stages, one function each, for a chunk of points at once:
 8. `_contour_sum`: eq. (14) over the kept pieces, each run with the visible
    side on its left.
 
-Tolerances, relative to the length scale: a point within `TOL.on_face` of a
+Tolerances, relative to the length scale: a point within `TOL.apex_on_face` of a
 face's plane lies on it, lines within `TOL.line_snap` of each other over the
 source are one line, a midpoint within `TOL.on_line` of a line lies on it;
 nothing else is rounded, so the exact path agrees with quadrature to about
@@ -199,7 +199,7 @@ def _trace_lines(
     ab = dot_rows(normals, frame.axes)
     c = np.einsum("nsc,nc->ns", normals, frame.origin - apex)
     ln = np.linalg.norm(ab, axis=-1)
-    parallel = ln <= TOL.parallel_plane
+    parallel = ln <= TOL.parallel_source_plane
     lines = np.concatenate([ab, c[..., None]], axis=-1) / np.where(parallel, 1.0, ln)[..., None]
     return lines, ~parallel, parallel & (c > tol)
 
@@ -243,7 +243,7 @@ def _blocked_region(
     that every point's constraints come first.
     """
     n = len(p)
-    eps = TOL.on_face * scale
+    eps = TOL.apex_on_face * scale
     tol = TOL.line_snap * scale
     kinds = [k for k in np.unique(slot) if k >= 0]
     width = max([len(parts[k].edges) + len(parts[k].faces) for k in kinds] + [1])

@@ -47,7 +47,7 @@ an area source.
 
 Tolerances, all relative to the length scale (`_tolerance.TOL`): a point
 within a ray offset of a volume's boundary is sent to the exact path (the
-classification only ever saves work); a point within `TOL.on_face` of a face's
+classification only ever saves work); a point within `TOL.apex_on_face` of a face's
 plane lies on it; solids are shrunk by `TOL.graze` for a tube's intervals.
 """
 
@@ -220,7 +220,7 @@ def shadow_volumes(
               be classified; the penumbra volumes are exact within it.
     """
     q = np.asarray(vertices, dtype=np.float64)
-    eps = TOL.on_face * length_scale
+    eps = TOL.apex_on_face * length_scale
     if planar:
         ns = polygon_normal(q)
         cut = np.concatenate([-ns, [ns @ q.mean(axis=0)]])

@@ -317,13 +317,28 @@ def test_scene_dict_of_every_kind():
     assert scene_to_dict(scene)["light"] == [l.to_dict() for l in LIGHTS.values()]
 
 
+def test_every_tolerance_is_defined_once():
+    # regression: two branches each added a field `on_face` (1e-6: a point on
+    # a face; 1e-8: a cone's apex on a solid's face) and a dataclass keeps the
+    # last default silently, so the patches were placed with the shadows' value
+    import ast
+    import inspect
+
+    from nishita_jax import _tolerance
+
+    body = ast.parse(inspect.getsource(_tolerance.Tolerance)).body[0].body
+    names = [node.target.id for node in body if isinstance(node, ast.AnnAssign)]
+    assert len(names) == len(set(names)), sorted({n for n in names if names.count(n) > 1})
+    assert TOL.on_face == 1e-6 and TOL.parallel_plane == 1e-9
+
+
 def test_tolerances_kept_their_values():
     """The shadows' private tolerances became TOL fields with the same values."""
     assert TOL.line_snap == 10.0 * TOL.on_surface
     assert TOL.on_line == 1e-4 * TOL.on_surface
-    assert TOL.on_face == 10.0 * TOL.on_surface
+    assert TOL.apex_on_face == 10.0 * TOL.on_surface
     assert TOL.graze == 1e-3 * TOL.on_surface
-    assert (TOL.parallel_lines, TOL.parallel_plane, TOL.touch) == (1e-14, 1e-12, 1e-6)
+    assert (TOL.parallel_lines, TOL.parallel_source_plane, TOL.touch) == (1e-14, 1e-12, 1e-6)
     assert (TOL.parallel_axes, TOL.on_tube, TOL.at_apex, TOL.flush, TOL.c0_parallel, TOL.parallelogram) == (
         1e-9, 1e-12, 1e-12, 1e-9, 1e-9, 1e-9,
     )
