@@ -68,7 +68,7 @@ def raw_embree_rate(occ: Occluders, n: int, length_scale: float, rng) -> float:
     _, pts, _, _ = furnished_room(4000, seed=1)
     a = pts[rng.integers(0, len(pts), n)]
     b = pts[rng.integers(0, len(pts), n)]
-    frame = occ._frame(length_scale)
+    frame = occ.frame(length_scale)
     t0 = time.perf_counter()
     frame.hits(frame.grown, a, b - a, np.ones(n))
     return n / (time.perf_counter() - t0)

@@ -41,5 +41,32 @@ class Tolerance:
 
     # --- visibility and form factors -------------------------------------
 
+    #: relative to the length scale: half of `on_surface`.  A segment end
+    #: lies on a face of a solid, and a solid lies behind a point's tangent
+    #: plane, within this: strictly inside the `on_surface` by which solids
+    #: are shrunk for the occlusion test, so neither can contradict it.
+    on_face: float = 5e-10
+    #: relative to the radius M (>= half the length scale) of the float32
+    #: frame of Embree: the margin delta by which every solid is shrunk and
+    #: grown for Embree, 400 times `ray_offset` and about 40 times the float32
+    #: error of a query, so that Embree decides only what float32 cannot get
+    #: wrong.
+    embree_margin: float = 4e-5
+    #: in Embree margins: a segment end this close to a solid is hosted by it,
+    #: and a segment leaving its host is past the host's grown mesh once this
+    #: far from it.
+    embree_host: float = 2.0
+    #: in frame radii M: query points further than this from the centre of
+    #: the float32 frame are not trusted to float32 (exact test instead).
+    embree_safe_radius: float = 4.0
+    #: in frame radii M: solids further than this from a segment end are not
+    #: looked at when it is classified; it bounds how much of a segment may be
+    #: skipped as clear.
+    embree_reach: float = 0.02
+    #: relative to a solid's diameter: a solid moved in or out by the Embree
+    #: margin whose largest inscribed ball has a smaller radius is flat
+    #: (qhull would fail on it): it gets no Embree mesh.
+    embree_flat: float = 1e-6
+
 
 TOL = Tolerance()

@@ -5,35 +5,30 @@ and sharing no code with the package beyond the data types."""
 # ---------------------------------------------------------------------------
 # formfactor / solve: small rectangle meshes written independently of
 # nishita_jax.mesh (nodes at subsurface corners, dual cells as area weights),
-# and a stand-in for visibility.PackedVisibility.
-
-import dataclasses as _ff_dataclasses
+# and shadow bits packed here into the package's visibility type.
 
 import numpy as _ff_np
 
+from nishita_jax.visibility import PackedVisibility as _PackedVisibility
 
-@_ff_dataclasses.dataclass(frozen=True, eq=False)
+
 class FormfactorVisibility:
-    """Packed shadow bits as np.packbits(axis=1, bitorder='big') gives them."""
+    """A `PackedVisibility` of shadow bits packed here, by default as
+    np.packbits(axis=1) gives them (bitorder 'big', not the package's own)."""
 
-    n: int
-    bits: object = None
-    all_visible: bool = False
-    bitorder: str = "big"
+    def __new__(cls, n, bits=None, all_visible=False, bitorder="big"):
+        return _PackedVisibility(n=n, bits=bits, all_visible=all_visible or bits is None, pairs_total=n * (n - 1) // 2,
+                                 pairs_facing=None, pairs_tested=0, pairs_blocked=0, seconds=0.0, backend="none",
+                                 bitorder=bitorder)
 
     @classmethod
     def from_dense(cls, v):
         v = _ff_np.asarray(v, dtype=bool)
-        return cls(n=v.shape[0], bits=_ff_np.packbits(v, axis=1), all_visible=False)
+        return cls(n=v.shape[0], bits=_ff_np.packbits(v, axis=1))
 
     @classmethod
     def ones(cls, n):
-        return cls(n=n, bits=None, all_visible=True)
-
-    def dense(self):
-        if self.bits is None:
-            return _ff_np.ones((self.n, self.n), dtype=bool)
-        return _ff_np.unpackbits(self.bits, axis=1, count=self.n, bitorder=self.bitorder).astype(bool)
+        return cls(n=n)
 
 
 def formfactor_rect_mesh(origin, U, V, width):

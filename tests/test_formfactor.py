@@ -308,14 +308,15 @@ def test_kernel_back_facing_coplanar_and_coincident():
 
 
 def test_unpack_bits_both_orders(rng):
-    v = rng.random((13, 21)) < 0.5
+    v = rng.random((21, 21)) < 0.5
     for order in ("big", "little"):
         bits = np.packbits(v, axis=1, bitorder=order)
         got = np.asarray(ff._unpack_bits(jnp.asarray(bits), order))[:, :21]
         np.testing.assert_array_equal(got.astype(bool), v)
         i, j = np.nonzero(np.ones_like(v))
-        vis = FormfactorVisibility(n=13, bits=bits, bitorder=order)
+        vis = FormfactorVisibility(n=21, bits=bits, bitorder=order)
         np.testing.assert_array_equal(ff._pair_visible(vis, i, j), v[i, j])
+        np.testing.assert_array_equal(vis.dense(), v)
 
 
 # ---------------------------------------------------------------------------

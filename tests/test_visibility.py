@@ -16,6 +16,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from nishita_jax.errors import ArgumentError
+from nishita_jax import _embree as embree_mod
 from nishita_jax import visibility as vis
 from nishita_jax._tolerance import TOL
 from nishita_jax.geometry import box_polyhedron, hull_polyhedron
@@ -221,6 +222,40 @@ def test_packed_round_trip_and_tiles(n, tile, rng):
         v.rows(2, n + 1)
 
 
+def test_packed_visibility_is_checked_and_reads_pairs(rng):
+    solids, p, nrm, L = furnished(rng, 45, tilted=False)
+    v = visibility_matrix(Occluders(solids), p, nrm, length_scale=L)
+    assert not v.all_visible
+    d = v.dense()
+    i, j = np.nonzero(np.ones_like(d))
+    assert np.array_equal(v.pair_visible(i, j), d[i, j])
+    assert PackedVisibility.all_ones(7).pair_visible(np.arange(7), np.arange(7)[::-1]).all()
+    big = PackedVisibility(45, np.packbits(d, axis=1), False, 0, None, 0, 0, 0.0, "none", bitorder="big")
+    assert np.array_equal(big.dense(), d) and np.array_equal(big.pair_visible(i, j), d[i, j])
+    fields = (0, None, 0, 0, 0.0, "none")
+    with pytest.raises(ArgumentError, match="bitorder"):
+        PackedVisibility(45, v.bits, False, *fields, bitorder="middle")
+    with pytest.raises(ArgumentError, match="bits must be a uint8 array"):
+        PackedVisibility(44, v.bits, False, *fields)
+    with pytest.raises(ArgumentError, match="bits must be a uint8 array"):
+        PackedVisibility(45, v.bits.astype(np.int64), False, *fields)
+    with pytest.raises(ArgumentError, match="None exactly when all_visible"):
+        PackedVisibility(45, None, False, *fields)
+    with pytest.raises(ArgumentError, match="None exactly when all_visible"):
+        PackedVisibility(45, v.bits, True, *fields)
+    with pytest.raises(ArgumentError, match="n must be"):
+        PackedVisibility(-1, None, True, *fields)
+
+
+def test_tolerances_of_the_float32_frame():
+    """The Embree frame's margins are TOL fields; on_face is half of on_surface, so that
+    a point on a face is never also inside the shrunk solid."""
+    assert TOL.on_face == 0.5 * TOL.on_surface
+    assert (TOL.embree_margin, TOL.embree_host, TOL.embree_safe_radius, TOL.embree_reach) == (4e-5, 2.0, 4.0, 0.02)
+    with pytest.raises(ArgumentError, match="no Embree frame"):
+        Occluders([DESK], use_embree=False).frame(5.0)
+
+
 @pytest.mark.parametrize("workers", [1, 3])
 def test_threads_do_not_change_the_answer(workers, rng):
     solids, p, nrm, L = furnished(rng, 90, tilted=False)
@@ -359,7 +394,7 @@ def test_leaving_a_face_at_a_grazing_angle(use_embree, skip):
     # of a box beyond the edge whose top is 5e-5 above the segment: too shallow for the
     # shrunk mesh, so the grown mesh and the exact test must find it
     L = float(np.linalg.norm([4, 4, 3]))
-    margin = Occluders([DESK])._frame(L).margin if vis.HAVE_EMBREE else 1.6e-4
+    margin = Occluders([DESK]).frame(L).margin if vis.HAVE_EMBREE else 1.6e-4
     rise = 2 * margin / skip
     top = 0.75 + rise * 0.05 / 0.09 + 5e-5
     box = box_polyhedron([2.03, 1.4, 0], [2.05, 1.6, top])
@@ -427,11 +462,13 @@ def test_numpy_fallback_when_embreex_is_missing(monkeypatch, rng):
     monkeypatch.setitem(sys.modules, "embreex", None)
     monkeypatch.setitem(sys.modules, "embreex.rtcore_scene", None)
     monkeypatch.setitem(sys.modules, "embreex.mesh_construction", None)
-    spec = importlib.util.spec_from_file_location("nishita_jax._visibility_without_embree", vis.__file__)
-    mod = importlib.util.module_from_spec(spec)
-    mod.__package__ = "nishita_jax"
-    monkeypatch.setitem(sys.modules, spec.name, mod)
-    spec.loader.exec_module(mod)
+    # a fresh copy of the Embree frame's module, then of visibility reading it
+    for name, path in (("nishita_jax._embree", embree_mod.__file__), ("nishita_jax._visibility_without_embree", vis.__file__)):
+        spec = importlib.util.spec_from_file_location(name, path)
+        mod = importlib.util.module_from_spec(spec)
+        mod.__package__ = "nishita_jax"
+        monkeypatch.setitem(sys.modules, spec.name, mod)
+        spec.loader.exec_module(mod)
     assert mod.HAVE_EMBREE is False
     solids, p, nrm, L = furnished(rng, 120, tilted=False)
     occ = mod.Occluders(solids)
