@@ -14,7 +14,7 @@ if _os.environ.get("NISHITA_JAX_X64", "1") != "0":
     _jax.config.update("jax_enable_x64", True)
 
 from .errors import ArgumentError, GeometryError, IESError, InputError, InternalError, NishitaError, SceneError, UsageError
-from .formfactor import DenseFormFactors, TiledFormFactors, gather_matrix, make_operator, mesh_positions
+from .formfactor import AbstractFormFactors, DenseFormFactors, TiledFormFactors, gather_matrix, make_operator, mesh_positions
 from .geometry import ConvexPolyhedron, box_polyhedron, hull_polyhedron
 from .ies import Photometry, load_ies, parse_ies
 from .mesh import FaceGrid, Mesh, build_mesh, default_width, interpolation_weights
@@ -69,6 +69,7 @@ __all__ = [
     "ReflectanceBasis",
     "reflectance_basis",
     "BatchResult",
+    "AbstractFormFactors",
     "DenseFormFactors",
     "FitResult",
     "IESError",

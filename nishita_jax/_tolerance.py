@@ -67,6 +67,10 @@ class Tolerance:
     #: margin whose largest inscribed ball has a smaller radius is flat
     #: (qhull would fail on it): it gets no Embree mesh.
     embree_flat: float = 1e-6
+    #: relative to the largest illuminance: a linear solve whose smallest
+    #: illuminance lies below minus this (for E0 >= 0) has no physical
+    #: solution (Perron-Frobenius: (I - G diag(rho))^-1 >= 0 if it has one).
+    negative_illuminance: float = 1e-6
 
 
 TOL = Tolerance()

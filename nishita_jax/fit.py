@@ -62,6 +62,7 @@ import optimistix as optx
 
 from ._types import Array, Float, Int, NDArray
 from .errors import ArgumentError, InternalError, SceneError
+from .formfactor import TiledFormFactors
 from .pipeline import Prepared, illuminance_model, method_for, prepare
 from .scene import Scene
 
@@ -236,7 +237,7 @@ class _ForwardOperator(eqx.Module):
 
 def _forward_ready(operator):
     """The operator, wrapped where it has no forward-mode rule of its own."""
-    return _ForwardOperator(operator) if getattr(operator, "kind", "dense") == "tiled" else operator
+    return _ForwardOperator(operator) if isinstance(operator, TiledFormFactors) else operator
 
 
 # ----------------------------------------------------------------------------- results

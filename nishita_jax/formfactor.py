@@ -46,14 +46,17 @@ is scaled by the uncovered fraction, which undercounts a cell whose covered
 part the receiver could not see anyway (rows of the desk's foot then sum to
 0.86 instead of 1).
 
-Operators.  `DenseFormFactors` holds G as an (n, n) array;
+Operators.  `AbstractFormFactors` is the one operator type: every
+implementation answers `matvec(x) = G @ x`, `rmatvec(y) = G.T @ y`,
+`row_sums()`, and `n`, `dtype`, `kind`, `stats`, and differentiates in
+forward and reverse mode with respect to x.  What depends on how G is stored
+(a linear solve: LU or GMRES; a warm start's G U) dispatches on the class.
+`DenseFormFactors` holds G as an (n, n) array;
 `TiledFormFactors` holds only the points, the packed shadow bits and the
 sparse correction, and recomputes G in row tiles at every product (the paper's
 §3.3: "matrix A is not necessarily stored in the main memory"), so its memory
 is O(n * tile), in reverse-mode differentiation too (the tile loop is
 checkpointed: each tile is recomputed in the backward pass, never stored).
-Both answer `matvec(x) = G @ x`, `rmatvec(y) = G.T @ y` and `row_sums()`, and
-both differentiate in forward and reverse mode with respect to x.
 `make_operator` picks one from n and the memory available.
 
 Positions are centred and divided by the scene's size before they are cast to
@@ -63,6 +66,7 @@ kilometre room, and float32 keeps its digits far from the origin.
 
 from __future__ import annotations
 
+import abc
 import concurrent.futures
 import dataclasses
 import os
@@ -91,6 +95,7 @@ __all__ = [
     "NearField",
     "near_field",
     "FormFactorStats",
+    "AbstractFormFactors",
     "DenseFormFactors",
     "TiledFormFactors",
     "make_operator",
@@ -609,11 +614,57 @@ class FormFactorStats:
     seconds: float = dataclasses.field(compare=False)
     memory_bytes: int = 0
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, int | float | str]:
         return dataclasses.asdict(self)
 
 
-class DenseFormFactors(eqx.Module):
+class AbstractFormFactors(eqx.Module):
+    """The form-factor operator G of n mesh points, however it is stored.
+
+    Properties: `n` the number of points; `dtype` the working dtype of the
+    products; `kind` a short name for the summary ('dense', 'tiled'); `stats`
+    a dict of what was built (`FormFactorStats.as_dict`).
+    matvec, rmatvec and row_sums are pure JAX, jittable and differentiable
+    (forward and reverse mode) with respect to their argument.  A verb whose
+    best algorithm depends on the storage is a `functools.singledispatch`
+    function registered per class (`solve.solve_linear`), never a probe of
+    the operator's attributes.
+    """
+
+    @property
+    @abc.abstractmethod
+    def n(self) -> int:
+        """The number of mesh points."""
+
+    @property
+    @abc.abstractmethod
+    def dtype(self) -> np.dtype:
+        """The dtype of G and of its products."""
+
+    @property
+    @abc.abstractmethod
+    def kind(self) -> str:
+        """A short name of the storage, for the summary: 'dense', 'tiled', ..."""
+
+    @property
+    @abc.abstractmethod
+    def stats(self) -> dict[str, int | float | str]:
+        """What was built: `FormFactorStats.as_dict()`."""
+
+    @abc.abstractmethod
+    def matvec(self, x: Float[Array, " n"]) -> Float[Array, " n"]:
+        """G @ x."""
+
+    @abc.abstractmethod
+    def rmatvec(self, y: Float[Array, " n"]) -> Float[Array, " n"]:
+        """G.T @ y."""
+
+    @abc.abstractmethod
+    def row_sums(self) -> Float[Array, " n"]:
+        """G @ 1: the fraction of each point's hemisphere that G accounts for."""
+
+
+class DenseFormFactors(AbstractFormFactors):
     """G materialised as an (n, n) array, the near-field correction scattered in."""
 
     matrix: Float[Array, "n n"]
@@ -624,7 +675,7 @@ class DenseFormFactors(eqx.Module):
         return "dense"
 
     @property
-    def stats(self) -> dict:
+    def stats(self) -> dict[str, int | float | str]:
         return self.info.as_dict()
 
     @property
@@ -632,7 +683,7 @@ class DenseFormFactors(eqx.Module):
         return self.matrix.shape[0]
 
     @property
-    def dtype(self):
+    def dtype(self) -> np.dtype:
         return self.matrix.dtype
 
     def matvec(self, x: Float[Array, " n"]) -> Float[Array, " n"]:
@@ -643,9 +694,6 @@ class DenseFormFactors(eqx.Module):
 
     def row_sums(self) -> Float[Array, " n"]:
         return self.matrix.sum(axis=1)
-
-    def as_matrix(self) -> Float[Array, "n n"]:
-        return self.matrix
 
 
 class _TiledArrays(eqx.Module):
@@ -704,7 +752,7 @@ def _tiled_transpose(tile: int, bitorder: str, arrs: _TiledArrays, y: Array) -> 
     return out + jax.ops.segment_sum(arrs.near_corr * y[arrs.near_rows], arrs.near_cols, num_segments=n_pad)
 
 
-class TiledFormFactors(eqx.Module):
+class TiledFormFactors(AbstractFormFactors):
     """G recomputed in row tiles at every product; memory O(n * tile).
 
     Holds the form-factor positions and normals (centred, divided by the
@@ -714,21 +762,25 @@ class TiledFormFactors(eqx.Module):
     """
 
     arrays: _TiledArrays
-    n: int = eqx.field(static=True)
+    points: int = eqx.field(static=True)
     tile: int = eqx.field(static=True)
     bitorder: str = eqx.field(static=True)
     info: FormFactorStats = eqx.field(static=True)
+
+    @property
+    def n(self) -> int:
+        return self.points
 
     @property
     def kind(self) -> str:
         return "tiled"
 
     @property
-    def stats(self) -> dict:
+    def stats(self) -> dict[str, int | float | str]:
         return self.info.as_dict()
 
     @property
-    def dtype(self):
+    def dtype(self) -> np.dtype:
         return self.arrays.row_scale.dtype
 
     def _pad(self, x: Array) -> Array:
@@ -967,7 +1019,7 @@ def _make_operator(points, normals, area, visibility, near_field, *, memory_budg
     )
     if kind == "dense":
         return DenseFormFactors(matrix=matrix, info=stats)
-    return TiledFormFactors(arrays=arrs, n=n, tile=tile_used, bitorder=bitorder, info=stats)
+    return TiledFormFactors(arrays=arrs, points=n, tile=tile_used, bitorder=bitorder, info=stats)
 
 
 # --------------------------------------------------------------------------

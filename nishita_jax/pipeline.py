@@ -29,6 +29,7 @@ import numpy as np
 from ._tolerance import TOL
 from ._types import Array, Float, Int, NDArray
 from .errors import InternalError, SceneError
+from .formfactor import AbstractFormFactors, DenseFormFactors
 from .scene import Scene
 from .sensors import Targets, scene_targets, target_weights, targets_on_faces
 from .solve import Series
@@ -54,8 +55,8 @@ class Prepared:
     mesh: Any
     targets: Targets
     arrays: ModelArrays
-    operator: Any
-    operator_unshadowed: Any | None
+    operator: AbstractFormFactors
+    operator_unshadowed: AbstractFormFactors | None
     material_names: tuple[str, ...]
     light_names: tuple[str, ...]
     seconds: dict
@@ -140,7 +141,7 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
     operator_unshadowed = None
     if unshadowed_operator:
         operator_unshadowed = make_operator(mesh, PackedVisibility.all_ones(mesh.n), dtype=dtype)
-    stats["form_factors"] = getattr(operator, "stats", {})
+    stats["form_factors"] = operator.stats
     lap("form_factors")
 
     T = len(targets.points)
@@ -165,7 +166,7 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
     if warm_start:
         from .warmstart import reflectance_basis
 
-        if getattr(operator, "kind", "") == "dense" and mesh.n:
+        if isinstance(operator, DenseFormFactors) and mesh.n:
             rho0 = np.array([scene.materials[m] for m in material_names], dtype=np.float64)
             basis = reflectance_basis(operator, arrays.point_material, arrays.direct_mesh, rho0)
             stats["warm_start"] = {"basis_vectors": int(basis.gu.shape[1])}
@@ -233,7 +234,7 @@ class Result:
 
     @property
     def operator_kind(self) -> str:
-        return str(getattr(self.prepared.operator, "kind", type(self.prepared.operator).__name__))
+        return self.prepared.operator.kind
 
     @property
     def target_total(self) -> NDArray:

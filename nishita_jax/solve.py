@@ -15,8 +15,9 @@ Two methods, each an immutable `equinox.Module` whose fields are its options:
   |E_k| / (1 - q), q = |E_k| / |E_{k-1}| (max norms), is below `rtol` times
   the running total; a plain "|E_k| < rtol |E|" would stop a slow series
   (rho near 1) far from its sum.
-* `LinearSolve()` solves (I - G diag(rho)) E = E0 (eqs. 4-5) in one go: LU
-  (lineax) for a dense G, restarted GMRES for a tiled one.
+* `LinearSolve()` solves (I - G diag(rho)) E = E0 (eqs. 4-5) in one go:
+  `solve_linear` dispatches on the operator's class, LU (lineax) for a
+  `DenseFormFactors`, restarted GMRES for every other operator.
 
 `solve_interreflection` is the one entry point.  It is jitted, with the
 operator's arrays, rho and E0 passed as arguments (never closed over), so a
@@ -32,7 +33,8 @@ only when `throw=True`.
 
 from __future__ import annotations
 
-from typing import Any
+import functools
+from collections.abc import Callable
 
 import equinox as eqx
 import jax
@@ -40,8 +42,10 @@ from jax.custom_batching import custom_vmap
 import jax.numpy as jnp
 import lineax as lx
 
-from ._types import Array, Float, Int
+from ._tolerance import TOL
+from ._types import Array, Bool, Float, Int
 from .errors import ArgumentError
+from .formfactor import AbstractFormFactors, DenseFormFactors
 
 __all__ = [
     "RESULTS",
@@ -50,6 +54,7 @@ __all__ = [
     "LinearSolve",
     "InterreflectionSolution",
     "solve_interreflection",
+    "solve_linear",
 ]
 
 
@@ -83,7 +88,7 @@ def result_name(result: RESULTS) -> str:
     return _RESULT_NAMES[RESULTS[result]]
 
 
-def _is_python_number(x: Any) -> bool:
+def _is_python_number(x: object) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
@@ -173,7 +178,14 @@ def _all_members_rule(axis_size, in_batched, flag):
     return (jnp.all(flag) if in_batched[0] else flag), False
 
 
-def _series(operator, rho, e0, method: Series, return_bounces: bool, guess=None):
+def _series(
+    operator: AbstractFormFactors,
+    rho: Float[Array, " n"],
+    e0: Float[Array, " n"],
+    method: Series,
+    return_bounces: bool,
+    guess: Float[Array, " n"] | None = None,
+) -> tuple[Float[Array, " n"], Int[Array, ""], RESULTS, Float[Array, "L n"] | None, Int[Array, ""]]:
     auto = method.bounces is None
     length = method.max_bounces if auto else method.bounces
     dtype = e0.dtype
@@ -228,7 +240,9 @@ def _series(operator, rho, e0, method: Series, return_bounces: bool, guess=None)
     return total.astype(dtype), used, result, per_bounce, used + (0 if guess is None else 1)
 
 
-def _gmres(fn, b, method: LinearSolve):
+def _gmres(
+    fn: Callable[[Float[Array, " n"]], Float[Array, " n"]], b: Float[Array, " n"], method: LinearSolve
+) -> tuple[Float[Array, " n"], Bool[Array, ""], Int[Array, ""]]:
     op = lx.FunctionLinearOperator(fn, jax.ShapeDtypeStruct(b.shape, b.dtype))
     solver = lx.GMRES(rtol=method.rtol, atol=0.0, restart=method.restart, max_steps=method.max_steps)
     sol = lx.linear_solve(op, b, solver, throw=False)
@@ -239,20 +253,38 @@ def _gmres(fn, b, method: LinearSolve):
     return sol.value, ok, sol.stats["num_steps"]
 
 
-def _linear_solve(operator, rho, e0, method: LinearSolve):
-    if hasattr(operator, "as_matrix"):
-        g = operator.as_matrix()
-        a = jnp.eye(g.shape[0], dtype=g.dtype) - g * rho[None, :]
-        sol = lx.linear_solve(lx.MatrixLinearOperator(a), e0, lx.LU(), throw=False)
-        total = sol.value
-        ok = sol.result == lx.RESULTS.successful
-        steps = jnp.asarray(1, jnp.int32)
-    else:
-        total, ok, steps = _gmres(lambda x: x - operator.matvec(rho * x), e0, method)
+@functools.singledispatch
+def solve_linear(
+    operator: AbstractFormFactors, rho: Float[Array, " n"], e0: Float[Array, " n"], method: LinearSolve
+) -> tuple[Float[Array, " n"], Bool[Array, ""], Int[Array, ""]]:
+    """(E, converged, products) solving (I - G diag(rho)) E = E0, by the best method for the operator's class.
+
+    A verb registered per operator class (``@solve_linear.register(MyFormFactors)``),
+    as lineax's `materialise`: this default, for any operator, is restarted
+    GMRES on its products (`method`'s rtol, max_steps, restart); a
+    `DenseFormFactors` is factorised (LU) instead.  Pure JAX, differentiable.
+    """
+    return _gmres(lambda x: x - operator.matvec(rho * x), e0, method)
+
+
+@solve_linear.register(DenseFormFactors)
+def _solve_dense(
+    operator: DenseFormFactors, rho: Float[Array, " n"], e0: Float[Array, " n"], method: LinearSolve
+) -> tuple[Float[Array, " n"], Bool[Array, ""], Int[Array, ""]]:
+    g = operator.matrix
+    a = jnp.eye(g.shape[0], dtype=g.dtype) - g * rho[None, :]
+    sol = lx.linear_solve(lx.MatrixLinearOperator(a), e0, lx.LU(), throw=False)
+    return sol.value, sol.result == lx.RESULTS.successful, jnp.asarray(1, jnp.int32)
+
+
+def _linear_solve(
+    operator: AbstractFormFactors, rho: Float[Array, " n"], e0: Float[Array, " n"], method: LinearSolve
+) -> tuple[Float[Array, " n"], Int[Array, ""], RESULTS, None, Int[Array, ""]]:
+    total, ok, steps = solve_linear(operator, rho, e0, method)
     finite = jnp.all(jnp.isfinite(total))
     # for E0 >= 0 and spectral radius of G diag(rho) below 1, (I - A)^-1 >= 0
     # (Perron-Frobenius): a clearly negative illuminance means no physical solution
-    negative = jnp.all(e0 >= 0) & (jnp.min(total, initial=0.0) < -1e-6 * _max_norm(total))
+    negative = jnp.all(e0 >= 0) & (jnp.min(total, initial=0.0) < -TOL.negative_illuminance * _max_norm(total))
     result = RESULTS.where(finite, RESULTS.successful, RESULTS.nonfinite)
     result = RESULTS.where(finite & negative, RESULTS.diverging, result)
     result = RESULTS.where(finite & ~negative & ~ok, RESULTS.max_bounces_reached, result)
@@ -261,7 +293,15 @@ def _linear_solve(operator, rho, e0, method: LinearSolve):
 
 @eqx.filter_jit
 @eqx.debug.assert_max_traces(max_traces=None)
-def _solve(operator, rho, e0, method, return_bounces: bool, throw: bool, guess=None) -> InterreflectionSolution:
+def _solve(
+    operator: AbstractFormFactors,
+    rho: Float[Array, " n"],
+    e0: Float[Array, " n"],
+    method: Series | LinearSolve,
+    return_bounces: bool,
+    throw: bool,
+    guess: Float[Array, " n"] | None = None,
+) -> InterreflectionSolution:
     if isinstance(method, Series):
         total, used, result, per_bounce, steps = _series(operator, rho, e0, method, return_bounces, guess)
     else:
@@ -279,7 +319,7 @@ def _solve(operator, rho, e0, method, return_bounces: bool, throw: bool, guess=N
 
 
 def solve_interreflection(
-    operator,
+    operator: AbstractFormFactors,
     rho: Float[Array, " n"],
     E0: Float[Array, " n"],
     *,
@@ -290,7 +330,7 @@ def solve_interreflection(
 ) -> InterreflectionSolution:
     """Total illuminance E = E0 + indirect at the mesh points.
 
-    operator: a `DenseFormFactors` or `TiledFormFactors` (n points); rho: (n,)
+    operator: an `AbstractFormFactors` (n points), dense or tiled; rho: (n,)
     reflectances in [0, 1); E0: (n,) direct illuminance, lux.  method:
     `Series(...)` or `LinearSolve(...)`.  return_bounces: also return the
     per-bounce contributions E_k (Series only).  throw: raise (through

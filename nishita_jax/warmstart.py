@@ -41,8 +41,9 @@ import numpy as np
 
 from ._types import Array, Float, Int
 from .errors import ArgumentError
+from .formfactor import AbstractFormFactors, DenseFormFactors
 
-__all__ = [ "ReflectanceBasis", "reflectance_basis", "basis_guess"]
+__all__ = ["ReflectanceBasis", "reflectance_basis", "basis_guess"]
 
 
 class ReflectanceBasis(eqx.Module):
@@ -54,7 +55,7 @@ class ReflectanceBasis(eqx.Module):
 
 
 def reflectance_basis(
-    operator,
+    operator: AbstractFormFactors,
     point_material: Int[Array, " n"],
     direct_mesh: Float[Array, "L n"],
     rho_materials: Float[Array, " M"],
@@ -65,15 +66,19 @@ def reflectance_basis(
 ) -> ReflectanceBasis:
     """Build the basis at `rho_materials` (and `light_scale`, default all 1).
 
+    operator: a `DenseFormFactors` (G U over tiles would recompute G r times);
     bounces: K, how many bounce terms per material; rtol: basis vectors whose
     singular value is below rtol times the largest are dropped.
     """
-    if not hasattr(operator, "as_matrix") or getattr(operator, "kind", "dense") != "dense":
-        raise ArgumentError("a reflectance basis needs dense form factors (G U over tiles would recompute G r times)")
+    if not isinstance(operator, DenseFormFactors):
+        raise ArgumentError(
+            f"a reflectance basis needs dense form factors, got {type(operator).__name__} "
+            "(G U over tiles would recompute G r times)"
+        )
     if int(bounces) < 1:
         raise ArgumentError(f"bounces must be at least 1, got {bounces!r}")
     # built once in NumPy float64 (eager JAX would compile every little op on first use)
-    g = np.asarray(operator.as_matrix())
+    g = np.asarray(operator.matrix)
     dtype = g.dtype
     mat = np.asarray(point_material)
     n_mat = int(np.asarray(rho_materials).shape[0])

@@ -24,6 +24,9 @@ from scipy.spatial.transform import Rotation
 from nishita_jax.errors import ArgumentError
 from nishita_jax import formfactor as ff
 from nishita_jax.formfactor import (
+    AbstractFormFactors,
+    DenseFormFactors,
+    TiledFormFactors,
     cell_centroids,
     gather_matrix,
     make_operator,
@@ -577,3 +580,28 @@ def test_gather_in_the_room_and_blocked():
     # near a wall, the exact near field matters
     bare = gather_matrix(targets, normals, *args, np.ones((3, n), bool), *cells, c=0.0)
     assert abs(bare[2].sum() - 1) > 0.02
+
+
+# ---------------------------------------------------------------------------
+# one operator type
+
+
+def test_one_operator_type(rng):
+    m, v = formfactor_furnished_room((0, 0, 0), (3, 2.5, 2), (1, 1, 0), (2, 1.75, 0.75), 0.5)
+    vis = FormfactorVisibility.from_dense(v)
+    dense, _ = dense_G(m, vis, pieces=True)
+    tiled, _ = dense_G(m, vis, pieces=True, kind="tiled", tile=16)
+    n = len(m["area"])
+    for op, kind, cls in ((dense, "dense", DenseFormFactors), (tiled, "tiled", TiledFormFactors)):
+        assert isinstance(op, AbstractFormFactors) and type(op) is cls
+        assert op.n == n and op.kind == kind and op.stats["kind"] == kind and op.dtype == jnp.float64
+        assert op.row_sums().shape == (n,)
+    with pytest.raises(TypeError, match="abstract"):
+        AbstractFormFactors()
+
+    class Half(AbstractFormFactors):  # matvec only: still abstract
+        def matvec(self, x):
+            return x
+
+    with pytest.raises(TypeError, match="abstract"):
+        Half()

@@ -9,7 +9,7 @@ from helpers import FormfactorVisibility, formfactor_box_room, formfactor_furnis
 
 from nishita_jax.errors import ArgumentError
 from nishita_jax import solve as solve_mod
-from nishita_jax.formfactor import DenseFormFactors, FormFactorStats, make_operator, near_field
+from nishita_jax.formfactor import AbstractFormFactors, DenseFormFactors, FormFactorStats, make_operator, near_field
 from nishita_jax.solve import (
     RESULTS,
     InterreflectionSolution,
@@ -270,3 +270,48 @@ def test_option_checks():
         solve_interreflection(op, np.zeros(4), np.zeros(4), method="series")
     assert issubclass(ArgumentError, ValueError)
     assert RESULTS[RESULTS.successful] == ""
+
+
+class _MatrixFree(AbstractFormFactors):
+    """An operator of the one type that only multiplies (as a hierarchical one would)."""
+
+    inner: DenseFormFactors
+
+    @property
+    def n(self):
+        return self.inner.n
+
+    @property
+    def dtype(self):
+        return self.inner.dtype
+
+    @property
+    def kind(self):
+        return "matrix-free"
+
+    @property
+    def stats(self):
+        return self.inner.stats
+
+    def matvec(self, x):
+        return self.inner.matvec(x)
+
+    def rmatvec(self, y):
+        return self.inner.rmatvec(y)
+
+    def row_sums(self):
+        return self.inner.row_sums()
+
+
+def test_linear_solve_dispatches_on_the_operator_class(room):
+    """LU for a dense G, GMRES for the tiled one and for any other operator class."""
+    m, dense, tiled, rho, e0 = room
+    assert solve_mod.solve_linear.dispatch(type(dense)) is not solve_mod.solve_linear.dispatch(object)
+    assert solve_mod.solve_linear.dispatch(type(tiled)) is solve_mod.solve_linear.dispatch(object)
+    sols = {op.kind: solve_interreflection(op, rho, e0, method=LinearSolve())
+            for op in (dense, tiled, _MatrixFree(inner=dense))}
+    assert int(sols["dense"].steps) == 1
+    assert int(sols["tiled"].steps) > 1 and int(sols["matrix-free"].steps) > 1
+    for kind in ("tiled", "matrix-free"):
+        assert result_name(sols[kind].result) == "successful"
+        np.testing.assert_allclose(np.asarray(sols[kind].total), np.asarray(sols["dense"].total), rtol=1e-8)
