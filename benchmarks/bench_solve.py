@@ -1,4 +1,4 @@
-"""Figures for the interreflection core (nishita_jax.formfactor, nishita_jax.solve).
+"""Figures for the interreflection core (nishita_jax.formfactor, nishita_jax.nearfield, nishita_jax.solve).
 
     python benchmarks/bench_solve.py                 # everything below, n = 1000 5000 20000
     python benchmarks/bench_solve.py --sizes 1000 5000
@@ -44,20 +44,17 @@ def _room_mesh(n_target: int):
     return build_mesh(scene, width)
 
 
-class _Bits:
-    """Random shadow bits (a fraction `blocked` of pairs), packed like visibility.PackedVisibility."""
+def _random_bits(n: int, blocked: float, seed: int = 0):
+    """A visibility.PackedVisibility of random shadow bits (a fraction `blocked` of pairs)."""
+    from nishita_jax.visibility import PackedVisibility
 
-    bitorder = "little"
-    all_visible = False
-
-    def __init__(self, n: int, blocked: float, seed: int = 0):
-        rng = np.random.default_rng(seed)
-        self.n = n
-        # row blocks, so that no n x n bool matrix exists at n = 20000
-        self.bits = np.concatenate([
-            np.packbits(rng.random((min(2000, n - i0), n), dtype=np.float32) >= blocked, axis=1, bitorder="little")
-            for i0 in range(0, n, 2000)
-        ])
+    rng = np.random.default_rng(seed)
+    # row blocks, so that no n x n bool matrix exists at n = 20000
+    bits = np.concatenate([
+        np.packbits(rng.random((min(2000, n - i0), n), dtype=np.float32) >= blocked, axis=1, bitorder="little")
+        for i0 in range(0, n, 2000)
+    ])
+    return PackedVisibility(n, bits, False, n * (n - 1) // 2, None, 0, 0, 0.0, "random", bitorder="little")
 
 
 def _timeit(f, reps: int) -> float:
@@ -73,17 +70,17 @@ def one_case(n_target: int, kind: str, dtype_name: str) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from nishita_jax.formfactor import make_operator
+    from nishita_jax.formfactor import mesh_operator
     from nishita_jax.solve import Series, solve_interreflection
 
     dtype = jnp.float64 if dtype_name == "float64" else jnp.float32
     mesh = _room_mesh(n_target)
     n = mesh.n
     t0 = time.perf_counter()
-    vis = _Bits(n, 0.1)
+    vis = _random_bits(n, 0.1)
     t_vis = time.perf_counter() - t0
     t0 = time.perf_counter()
-    op = make_operator(mesh, vis, kind=kind, dtype=dtype)
+    op = mesh_operator(mesh, vis, kind=kind, dtype=dtype)
     jax.block_until_ready(jax.tree_util.tree_leaves(op))
     t_build = time.perf_counter() - t0
     rss_build = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -153,22 +150,16 @@ def kernel_pairs_per_second() -> None:
 def near_field_table() -> None:
     import jax.numpy as jnp  # noqa: F401
 
-    from nishita_jax.formfactor import make_operator, mesh_positions, near_field
-
-    class _AllVisible:
-        all_visible = True
-        bits = None
-        bitorder = "little"
-
-        def __init__(self, n):
-            self.n = n
+    from nishita_jax.formfactor import make_operator
+    from nishita_jax.nearfield import mesh_positions, near_field
+    from nishita_jax.visibility import PackedVisibility
 
     mesh = _room_mesh(1100)
     scale = 0.5  # a 4 x 3 x 1.5 m room
     pos = mesh_positions(mesh) * scale
     poly = mesh.cell_polygons * scale
     area, size = mesh.area * scale**2, mesh.cell_size * scale
-    vis = _AllVisible(mesh.n)
+    vis = PackedVisibility.all_ones(mesh.n)
     nf = near_field(pos, mesh.normals, area, poly, mesh.cell_counts, size, vis, c=8.0)
     d = np.linalg.norm(pos[nf.rows] - pos[nf.cols], axis=1) / size[nf.rows]
     ker = nf.exact - nf.correction
@@ -195,11 +186,11 @@ def near_field_table() -> None:
 def float32_error() -> None:
     import jax.numpy as jnp
 
-    from nishita_jax.formfactor import make_operator
+    from nishita_jax.formfactor import mesh_operator
     from nishita_jax.solve import LinearSolve, Series, solve_interreflection
 
     mesh = _room_mesh(2000)
-    vis = _Bits(mesh.n, 0.1)
+    vis = _random_bits(mesh.n, 0.1)
     d = np.array([4.0, 3.0, 2.9]) - mesh.points
     r2 = (d * d).sum(1)
     e0 = 1000 * np.maximum((d * mesh.normals).sum(1), 0) / r2**1.5
@@ -208,7 +199,7 @@ def float32_error() -> None:
     for method in (Series(rtol=1e-7), LinearSolve()):
         out = {}
         for dt in (jnp.float64, jnp.float32):
-            op = make_operator(mesh, vis, dtype=dt)
+            op = mesh_operator(mesh, vis, dtype=dt)
             out[dt] = np.asarray(solve_interreflection(op, rho, e0, method=method).indirect, np.float64)
         err = np.abs(out[jnp.float32] - out[jnp.float64])
         print(f"  {type(method).__name__:11s}: max |error| / max indirect = {err.max() / out[jnp.float64].max():.2e},"

@@ -14,7 +14,16 @@ if _os.environ.get("NISHITA_JAX_X64", "1") != "0":
     _jax.config.update("jax_enable_x64", True)
 
 from .errors import ArgumentError, GeometryError, IESError, InputError, InternalError, NishitaError, SceneError, UsageError
-from .formfactor import AbstractFormFactors, DenseFormFactors, TiledFormFactors, gather_matrix, make_operator, mesh_positions
+from .formfactor import (
+    AbstractFormFactors,
+    DenseFormFactors,
+    TiledFormFactors,
+    gather_matrix,
+    make_operator,
+    mesh_gather_matrix,
+    mesh_operator,
+)
+from .nearfield import mesh_positions
 from .geometry import ConvexPolyhedron, box_polyhedron, hull_polyhedron
 from .ies import Photometry, load_ies, parse_ies
 from .mesh import FaceGrid, Mesh, build_mesh, default_width, interpolation_weights
@@ -82,6 +91,8 @@ __all__ = [
     "gather_matrix",
     "load_ies",
     "make_operator",
+    "mesh_gather_matrix",
+    "mesh_operator",
     "mesh_positions",
     "parse_ies",
     "result_name",

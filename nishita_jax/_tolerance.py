@@ -67,6 +67,9 @@ class Tolerance:
     #: margin whose largest inscribed ball has a smaller radius is flat
     #: (qhull would fail on it): it gets no Embree mesh.
     embree_flat: float = 1e-6
+    #: relative to the squared longest edge of a convex piece of a cell: a
+    #: form-factor position this close outside the piece's edges lies in it.
+    in_piece: float = 1e-9
     #: relative to the largest illuminance: a linear solve whose smallest
     #: illuminance lies below minus this (for E0 >= 0) has no physical
     #: solution (Perron-Frobenius: (I - G diag(rho))^-1 >= 0 if it has one).

@@ -93,8 +93,9 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
     `evaluate` with other reflectances starts its series from a Galerkin
     guess: 2-3 products with G instead of about 10, for loops such as a fit.
     """
-    from .formfactor import make_operator, mesh_positions
+    from .formfactor import mesh_operator
     from .mesh import build_mesh
+    from .nearfield import mesh_positions
     from .shadows import direct_illuminance
     from .visibility import Occluders, PackedVisibility, visibility_matrix
 
@@ -134,13 +135,13 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
         vis = visibility_matrix(occluders, positions, mesh.normals, length_scale=scale)
     else:
         vis = PackedVisibility.all_ones(mesh.n)
-    stats["visibility"] = getattr(vis, "stats", {})
+    stats["visibility"] = vis.stats
     lap("visibility")
 
-    operator = make_operator(mesh, vis, dtype=dtype)
+    operator = mesh_operator(mesh, vis, dtype=dtype)
     operator_unshadowed = None
     if unshadowed_operator:
-        operator_unshadowed = make_operator(mesh, PackedVisibility.all_ones(mesh.n), dtype=dtype)
+        operator_unshadowed = mesh_operator(mesh, PackedVisibility.all_ones(mesh.n), dtype=dtype)
     stats["form_factors"] = operator.stats
     lap("form_factors")
 

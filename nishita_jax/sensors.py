@@ -203,7 +203,7 @@ def target_weights(mesh, positions: Float[NDArray, "n 3"], targets: Targets, tar
     meshed faces or next to another surface, indirect = rows @ (rho * E)
     over the mesh points they see.
     """
-    from .formfactor import gather_matrix
+    from .formfactor import mesh_gather_matrix
     from .mesh import interpolation_cells, interpolation_weights
     from .visibility import visibility_to_points
 
@@ -242,7 +242,7 @@ def target_weights(mesh, positions: Float[NDArray, "n 3"], targets: Targets, tar
         else:
             visible = np.ones((len(gather_targets), mesh.n), dtype=bool)
         visible &= ~covered[gather_targets, None]
-        rows = gather_matrix(at, targets.normals[gather_targets], mesh, visible)
+        rows = mesh_gather_matrix(at, targets.normals[gather_targets], mesh, visible)
     else:
         rows = np.zeros((len(gather_targets), mesh.n))
     return idx, w, gather_targets, rows

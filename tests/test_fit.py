@@ -372,13 +372,14 @@ def test_the_shipped_survey_is_what_make_survey_describes():
 
 def test_a_tiled_operator_fits_like_the_dense_one(prepared, clean):
     """TiledFormFactors has only a reverse-mode rule; fit and sensor_jacobian go forward regardless."""
-    from nishita_jax.formfactor import make_operator, mesh_positions
+    from nishita_jax.formfactor import mesh_operator
+    from nishita_jax.nearfield import mesh_positions
     from nishita_jax.visibility import Occluders, visibility_matrix
 
     scene = prepared.scene
     vis = visibility_matrix(Occluders([s.polyhedron for s in scene.solids]), mesh_positions(prepared.mesh),
                             prepared.mesh.normals, length_scale=scene.length_scale)
-    tiled = dataclasses.replace(prepared, operator=make_operator(prepared.mesh, vis, kind="tiled", tile=128))
+    tiled = dataclasses.replace(prepared, operator=mesh_operator(prepared.mesh, vis, kind="tiled", tile=128))
     assert tiled.operator.kind == "tiled"
     method = Series(bounces=3)
     dense_jac = F.sensor_jacobian(prepared, method=method)

@@ -23,17 +23,19 @@ from scipy.spatial.transform import Rotation
 
 from nishita_jax.errors import ArgumentError
 from nishita_jax import formfactor as ff
+from nishita_jax import nearfield as nfm
 from nishita_jax.formfactor import (
     AbstractFormFactors,
     DenseFormFactors,
     TiledFormFactors,
-    cell_centroids,
     gather_matrix,
     make_operator,
-    near_field,
+    mesh_gather_matrix,
+    mesh_operator,
     pair_factors,
-    point_polygon_factor,
 )
+from nishita_jax.nearfield import cell_centroids, near_field, point_polygon_factor
+from nishita_jax.visibility import PackedVisibility
 
 # ---------------------------------------------------------------------------
 # independent references
@@ -141,7 +143,7 @@ def howell_element_perpendicular(a, b, c):
     return (1 / (2 * np.pi)) * (np.arctan(a / c) - c / np.hypot(c, b) * np.arctan(a / np.hypot(c, b)))
 
 
-def dense_G(m, vis=None, c=ff.NEAR_FIELD_CELLS, cap=False, kind="dense", dtype=None, pieces=False, **kw):
+def dense_G(m, vis=None, c=nfm.NEAR_FIELD_CELLS, cap=False, kind="dense", dtype=None, pieces=False, **kw):
     n = len(m["area"])
     vis = FormfactorVisibility.ones(n) if vis is None else vis
     poly, count, owner = m["pieces"] if pieces else (m["cell_polygons"], m["cell_counts"], None)
@@ -289,7 +291,7 @@ def test_kernel_matches_reference_and_is_reciprocal(rng):
     np.testing.assert_allclose(area[:, None] * g, (area[:, None] * g).T, rtol=1e-12, atol=1e-15)
     # the NumPy pair version used for the near-field correction is the same arithmetic
     i, j = rng.integers(0, n, 500), rng.integers(0, n, 500)
-    pairs = ff.point_factor_pairs(p[i], nrm[i], p[j], nrm[j], area[j], np.maximum(r2min[i], r2min[j]))
+    pairs = nfm.point_factor_pairs(p[i], nrm[i], p[j], nrm[j], area[j], np.maximum(r2min[i], r2min[j]))
     np.testing.assert_allclose(pairs, g[i, j], rtol=1e-13, atol=1e-16)
 
 
@@ -318,7 +320,7 @@ def test_unpack_bits_both_orders(rng):
         np.testing.assert_array_equal(got.astype(bool), v)
         i, j = np.nonzero(np.ones_like(v))
         vis = FormfactorVisibility(n=21, bits=bits, bitorder=order)
-        np.testing.assert_array_equal(ff._pair_visible(vis, i, j), v[i, j])
+        np.testing.assert_array_equal(vis.pair_visible(i, j), v[i, j])
         np.testing.assert_array_equal(vis.dense(), v)
 
 
@@ -531,7 +533,7 @@ def test_make_operator_refuses_bad_input():
 
 
 def test_operator_from_a_scene_mesh():
-    """make_operator(mesh, visibility) with the package's own mesh of a box room."""
+    """mesh_operator(mesh, visibility) with the package's own mesh of a box room."""
     from nishita_jax.geometry import box_polyhedron
     from nishita_jax.mesh import build_mesh
     from nishita_jax.scene import Scene, Surface
@@ -540,10 +542,10 @@ def test_operator_from_a_scene_mesh():
     scene = Scene(materials={"wall": 0.5}, room=room)
     mesh = build_mesh(scene, 0.25)
     vis = FormfactorVisibility.ones(mesh.n)
-    op = make_operator(mesh, vis, kind="dense", cap_row_sums=False)
+    op = mesh_operator(mesh, vis, kind="dense", cap_row_sums=False)
     rs = np.asarray(op.row_sums())
     assert rs.min() > 0.998 and rs.max() < 1.005
-    np.testing.assert_allclose(ff.mesh_positions(mesh), cell_centroids(mesh.cell_polygons, mesh.cell_counts))
+    np.testing.assert_allclose(nfm.mesh_positions(mesh), cell_centroids(mesh.cell_polygons, mesh.cell_counts))
 
 
 # ---------------------------------------------------------------------------
@@ -583,7 +585,7 @@ def test_gather_in_the_room_and_blocked():
 
 
 # ---------------------------------------------------------------------------
-# one operator type
+# one operator type, arrays and meshes apart
 
 
 def test_one_operator_type(rng):
@@ -605,3 +607,50 @@ def test_one_operator_type(rng):
 
     with pytest.raises(TypeError, match="abstract"):
         Half()
+
+
+def test_make_operator_takes_arrays_and_mesh_operator_a_mesh():
+    from nishita_jax.geometry import box_polyhedron
+    from nishita_jax.mesh import build_mesh
+    from nishita_jax.scene import Scene, Surface
+
+    room = Surface("room", box_polyhedron([0, 0, 0], [3, 2, 2]), ("wall",) * 6, is_room=True)
+    scene = Scene(materials={"wall": 0.5}, room=room, solids=(Surface("desk", box_polyhedron([1, 0.5, 0], [2, 1.2, 0.7]), ("wall",) * 6),))
+    mesh = build_mesh(scene, 0.25)
+    vis = PackedVisibility.all_ones(mesh.n)
+    poly, count, owner = nfm.mesh_cells(mesh)
+    pos = nfm.mesh_positions(mesh)
+    nf = near_field(pos, mesh.normals, mesh.area, poly, count, mesh.cell_size, vis, cell_owner=owner)
+    with pytest.raises(ArgumentError, match="mesh_operator"):
+        make_operator(mesh, mesh.normals, mesh.area, vis, nf)
+    by_arrays = make_operator(pos, mesh.normals, mesh.area, vis, nf, kind="dense")
+    by_mesh = mesh_operator(mesh, vis, kind="dense")
+    np.testing.assert_array_equal(np.asarray(by_mesh.matrix), np.asarray(by_arrays.matrix))
+    # the gather likewise
+    targets = np.array([[1.5, 1.0, 1.0], [0.1, 1.0, 0.3], [1.5, 0.85, 0.72]])
+    normals = np.array([[0, 0, 1.0], [1, 0, 0], [0, 0, 1]])
+    visible = np.ones((3, mesh.n), bool)
+    rows = mesh_gather_matrix(targets, normals, mesh, visible)
+    ref = gather_matrix(targets, normals, pos, mesh.normals, mesh.area, visible, poly, count, mesh.cell_size, cell_owner=owner)
+    np.testing.assert_array_equal(rows, ref)
+    assert np.all(rows.sum(1) > 0.5)
+
+
+def test_visibility_must_be_a_packed_visibility():
+    m = formfactor_box_room((0, 0, 0), (2, 2, 2), 1.0)
+    n = len(m["area"])
+
+    class LooksLikeIt:  # the old duck-typed stand-in
+        bits, all_visible, bitorder = None, True, "little"
+
+        def __init__(self, n):
+            self.n = n
+
+    args = (m["positions"], m["normals"], m["area"], m["cell_polygons"], m["cell_counts"], m["cell_size"])
+    with pytest.raises(ArgumentError, match="PackedVisibility"):
+        near_field(*args, LooksLikeIt(n))
+    nf = near_field(*args, PackedVisibility.all_ones(n))
+    with pytest.raises(ArgumentError, match="PackedVisibility"):
+        make_operator(m["positions"], m["normals"], m["area"], LooksLikeIt(n), nf)
+    with pytest.raises(ArgumentError, match="NearField"):
+        make_operator(m["positions"], m["normals"], m["area"], PackedVisibility.all_ones(n), None)

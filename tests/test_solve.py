@@ -9,7 +9,8 @@ from helpers import FormfactorVisibility, formfactor_box_room, formfactor_furnis
 
 from nishita_jax.errors import ArgumentError
 from nishita_jax import solve as solve_mod
-from nishita_jax.formfactor import AbstractFormFactors, DenseFormFactors, FormFactorStats, make_operator, near_field
+from nishita_jax.formfactor import AbstractFormFactors, DenseFormFactors, FormFactorStats, make_operator
+from nishita_jax.nearfield import near_field
 from nishita_jax.solve import (
     RESULTS,
     InterreflectionSolution,

@@ -8,7 +8,7 @@ import pytest
 from helpers import fit_room_toml
 from nishita_jax.errors import ArgumentError
 from nishita_jax import pipeline
-from nishita_jax.formfactor import make_operator
+from nishita_jax.formfactor import mesh_operator
 from nishita_jax.scenefile import loads_scene
 from nishita_jax.visibility import PackedVisibility
 from nishita_jax.solve import LinearSolve, Series, solve_interreflection
@@ -127,6 +127,6 @@ def test_series_guess_is_checked_and_does_not_move_the_sum(cold):
 
 def test_tiled_form_factors_are_refused(cold):
     m = cold.mesh
-    tiled = make_operator(m, PackedVisibility.all_ones(m.n), kind="tiled")
+    tiled = mesh_operator(m, PackedVisibility.all_ones(m.n), kind="tiled")
     with pytest.raises(ArgumentError, match="dense"):
         reflectance_basis(tiled, cold.arrays.point_material, cold.arrays.direct_mesh, jnp.asarray(cold.reflectance_vector()))
