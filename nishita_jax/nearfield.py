@@ -8,7 +8,7 @@ once per geometry, in float64:
 * where each point receives (`cell_centroids`, `mesh_positions`);
 * the exact point-to-polygon form factor (`point_polygon_factor`: Lambert's
   contour integral, the paper's eq. (14) with L = 1/pi, after clipping each
-  polygon to the horizon of the receiving point);
+  polygon to the horizon of the receiving point, by `nishita_jax.direct`);
 * the sparse list of close pairs and their correction (`near_field`: exact
   minus the kernel's own value, so that the dense kernel needs no distance
   test), and the exact pairs of a gather at sensors (`gather_exact_pairs`).
@@ -41,6 +41,7 @@ from scipy.spatial import cKDTree
 
 from ._tolerance import TOL
 from ._types import Bool, Float, Int, NDArray
+from .direct import polygon_illuminance_padded
 from .errors import ArgumentError
 from .mesh import Mesh
 from .visibility import PackedVisibility, check_visibility
@@ -193,39 +194,34 @@ def mesh_positions(mesh: Mesh) -> Float[NDArray, "n 3"]:
 # the exact point-to-polygon factor and the point formula
 
 
-def _clip_above(
-    poly: Float[NDArray, "N K 3"], count: Int[NDArray, " N"], s: Float[NDArray, "N K"]
-) -> tuple[Float[NDArray, "N K+1 3"], Int[NDArray, " N"]]:
-    """Sutherland-Hodgman on padded convex polygons: keep the part where the
-    (affine) vertex function s >= 0."""
-    n, k = poly.shape[:2]
+def _emitting_planes(
+    poly: Float[NDArray, "N K 3"], count: Int[NDArray, " N"]
+) -> tuple[Float[NDArray, "N 3"], Bool[NDArray, " N"]]:
+    """(N, 3) unit Newell normals of padded polygons (their emitting side), and (N,) whether
+    the polygon has an area and at least 3 vertices."""
+    k = poly.shape[1]
     slot = np.arange(k)
     valid = slot[None, :] < count[:, None]
     nxt = (slot[None, :] + 1) % np.maximum(count, 1)[:, None]
     b = np.take_along_axis(poly, nxt[..., None], axis=1)
-    sb = np.take_along_axis(s, nxt, axis=1)
-    inside_a = s >= 0.0
-    inside_b = sb >= 0.0
-    keep = valid & inside_a
-    crossing = valid & (inside_a != inside_b)
-    den = s - sb
-    t = np.where(crossing, s / np.where(crossing, den, 1.0), 0.0)
-    hit = poly + t[..., None] * (b - poly)
-    cand = np.stack([poly, hit], axis=2).reshape(n, 2 * k, 3)
-    mask = np.stack([keep, crossing], axis=2).reshape(n, 2 * k)
-    new_count = np.minimum(mask.sum(axis=1), k + 1)
-    # compact the kept candidates to the front; unused slots repeat the first
-    # vertex (finite, and never summed)
-    slot_of = np.cumsum(mask, axis=1) - 1
-    mask &= slot_of <= k
-    row, col = np.nonzero(mask)
-    out = np.empty((n, k + 1, 3))
-    out[row, slot_of[row, col]] = cand[row, col]
-    first = out[:, :1, :].copy()
-    first[new_count == 0] = poly[new_count == 0, :1, :]
-    unused = np.arange(k + 1)[None, :] >= new_count[:, None]
-    out = np.where(unused[..., None], first, out)
-    return out, new_count
+    pnormal = (_cross(poly, b) * valid[..., None]).sum(axis=1)
+    plen = np.linalg.norm(pnormal, axis=1)
+    return pnormal / np.where(plen > 0.0, plen, 1.0)[:, None], (plen > 0.0) & (count >= 3)
+
+
+def _in_front(
+    p: Float[NDArray, "N 3"], poly: Float[NDArray, "N K 3"], unit: Float[NDArray, "N 3"], ok: Bool[NDArray, " N"], eps: float
+) -> Bool[NDArray, " N"]:
+    """(N,) bool: polygon k (with `_emitting_planes` unit, ok) has an area and p[k] lies
+    more than eps in front of its emitting side."""
+    return ok & (((p - poly[:, 0, :]) * unit).sum(axis=1) > eps)
+
+
+def _factor_in_front(
+    p: Float[NDArray, "N 3"], nrm: Float[NDArray, "N 3"], poly: Float[NDArray, "N K 3"], count: Int[NDArray, " N"]
+) -> Float[NDArray, " N"]:
+    """The exact factor of polygons known to lie in front of their points."""
+    return polygon_illuminance_padded(p, nrm, poly, count, 1.0 / np.pi)
 
 
 def point_polygon_factor(
@@ -238,14 +234,15 @@ def point_polygon_factor(
 ) -> Float[NDArray, " N"]:
     """(N,) float64: the exact form factor from a point (with its receiving normal) to a convex polygon.
 
-    F = 1/pi * integral over the polygon of cos_i cos_j / r^2 dA, evaluated by
-    Lambert's contour integral (paper eq. (14) with the luminance set to
-    1/pi) over the polygon clipped to the point's horizon n . (x - p) >= 0.
-    The polygon (first count[k] vertices of poly[k]) emits on the side from
-    which its vertices run counter-clockwise; a point behind it, or in its
-    plane, gets 0.  Edges through the point and zero-length edges add 0, so the
-    result is always finite.  `length_scale` sets the "in its plane"
-    tolerance (default: the points' bounding-box diagonal).
+    F = 1/pi * integral over the polygon of cos_i cos_j / r^2 dA: the
+    illuminance from the polygon at luminance 1/pi
+    (`direct.polygon_illuminance_padded`, Lambert's contour integral over the
+    polygon clipped to the point's horizon).  The polygon (first count[k]
+    vertices of poly[k]) emits on the side from which its vertices run
+    counter-clockwise; a point behind it, or in its plane (within
+    TOL.on_surface times `length_scale`, default the bounding-box diagonal of
+    the points and polygons), gets exactly 0.  Edges through the point and
+    zero-length edges add 0, so the result is always finite.
     """
     p = np.asarray(points, dtype=np.float64)
     nrm = np.asarray(normals, dtype=np.float64)
@@ -255,46 +252,13 @@ def point_polygon_factor(
         return np.zeros(0)
     if length_scale is None:
         length_scale = float(np.linalg.norm(np.ptp(np.concatenate([p, poly.reshape(-1, 3)]), axis=0)))
+    # direct's own front test is > 0: a point an ulp off the polygon's plane
+    # would get a rounding-sized factor instead of 0
     eps = TOL.on_surface * max(length_scale, np.finfo(float).tiny)
-    k = poly.shape[1]
-    slot = np.arange(k)
-    valid = slot[None, :] < count[:, None]
-    nxt = (slot[None, :] + 1) % np.maximum(count, 1)[:, None]
-    b = np.take_along_axis(poly, nxt[..., None], axis=1)
-    pnormal = (_cross(poly, b) * valid[..., None]).sum(axis=1)  # Newell: emitting side
-    plen = np.linalg.norm(pnormal, axis=1)
-    pnormal = pnormal / np.where(plen > 0.0, plen, 1.0)[:, None]
-    height = ((p - poly[:, 0, :]) * pnormal).sum(axis=1)  # > 0: p faces the emitting side
-    front = (plen > 0.0) & (height > eps) & (count >= 3)
-
+    idx = np.flatnonzero(_in_front(p, poly, *_emitting_planes(poly, count), eps))
     f = np.zeros(len(p))
-    idx = np.nonzero(front)[0]
-    p, nrm, poly, count = p[idx], nrm[idx], poly[idx], count[idx]
-    s = ((poly - p[:, None, :]) * nrm[:, None, :]).sum(axis=2)
-    # most polygons lie wholly above the horizon: clip only those it cuts
-    cut = np.any((s < 0.0) & (np.arange(k)[None, :] < count[:, None]), axis=1)
-    clipped = np.concatenate([poly, poly[:, :1, :]], axis=1)
-    ccount = count.copy()
-    if cut.any():
-        clipped[cut], ccount[cut] = _clip_above(poly[cut], count[cut], s[cut])
-    kk = clipped.shape[1]
-    slot = np.arange(kk)
-    valid = slot[None, :] < ccount[:, None]
-    nxt = (slot[None, :] + 1) % np.maximum(ccount, 1)[:, None]
-    u = clipped - p[:, None, :]
-    v = np.take_along_axis(u, nxt[..., None], axis=1)
-    ux, uy, uz = u[..., 0], u[..., 1], u[..., 2]
-    vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
-    cx = uy * vz - uz * vy
-    cy = uz * vx - ux * vz
-    cz = ux * vy - uy * vx
-    clen = np.sqrt(cx * cx + cy * cy + cz * cz)
-    angle = np.arctan2(clen, ux * vx + uy * vy + uz * vz)
-    cn = cx * nrm[:, 0:1] + cy * nrm[:, 1:2] + cz * nrm[:, 2:3]
-    ok = valid & (clen > 0.0)
-    term = np.where(ok, angle * cn / np.where(ok, clen, 1.0), 0.0)
-    # the polygon runs clockwise seen from a point in front of it
-    f[idx] = np.where(ccount >= 3, np.maximum(-term.sum(axis=1) / (2.0 * np.pi), 0.0), 0.0)
+    if len(idx):
+        f[idx] = _factor_in_front(p[idx], nrm[idx], poly[idx], count[idx])
     return f
 
 
@@ -377,15 +341,18 @@ def length_scale_of(*arrays: ArrayLike) -> float:
 class CellPieces:
     """The convex pieces each of n points stands for, grouped by owner (CSR).
 
-    poly (P, K, 3) float64 and count (P,) int64: the padded pieces; order (P,)
-    piece indices sorted by owner, start (n,) and per (n,) where each point's
-    run of them starts and how long it is; ratio (n,) float64, area_j over
-    the total area of j's pieces (1 for pieces, below 1 for a cell polygon
-    partly covered).
+    poly (P, K, 3) float64 and count (P,) int64: the padded pieces; unit
+    (P, 3) their unit normals (emitting side), emits (P,) whether they have an
+    area; order (P,) piece indices sorted by owner, start (n,) and per (n,)
+    where each point's run of them starts and how long it is; ratio (n,)
+    float64, area_j over the total area of j's pieces (1 for pieces, below 1
+    for a cell polygon partly covered).
     """
 
     poly: Float[NDArray, "P K 3"]
     count: Int[NDArray, " P"]
+    unit: Float[NDArray, "P 3"]
+    emits: Bool[NDArray, " P"]
     order: Int[NDArray, " P"]
     start: Int[NDArray, " n"]
     per: Int[NDArray, " n"]
@@ -423,7 +390,7 @@ class CellPieces:
         order = np.argsort(owner, kind="stable")
         start = np.concatenate([[0], np.cumsum(per)[:-1]]).astype(np.int64)
         ratio = np.where(tot > 0.0, area / np.where(tot > 0.0, tot, 1.0), 0.0)
-        return cls(poly, count, order, start, per, ratio)
+        return cls(poly, count, *_emitting_planes(poly, count), order, start, per, ratio)
 
     def expand(self, j: Int[NDArray, " m"]) -> tuple[Int[NDArray, " q"], Int[NDArray, " q"]]:
         """For pairs with cells j: (pair index, piece index) for every piece of each j."""
@@ -443,15 +410,22 @@ def _exact_pairs(
     scale: float,
 ) -> tuple[Float[NDArray, " m"], Bool[NDArray, " m"]]:
     """The exact factor from receiver i to everything point j stands for, and a mask
-    of the pairs for which it can be > 0."""
+    of the pairs for which it can be > 0 (some vertex above the receiver's horizon).
+
+    The pieces' planes are the mesh's, so their in-plane test (`point_polygon_factor`'s)
+    reads `cells.unit` instead of computing a normal per pair."""
     pair, piece = cells.expand(j)
     eps = TOL.on_surface * scale
-    poly = cells.poly[piece]
+    # np.take along axis 0 is several times faster than fancy indexing of rows
+    poly = np.take(cells.poly, piece, axis=0)
     count = cells.count[piece]
+    rec = i[pair]
+    p, n = np.take(ti, rec, axis=0), np.take(tn, rec, axis=0)
     valid = np.arange(poly.shape[1])[None, :] < count[:, None]
-    above = ((((poly - ti[i[pair]][:, None, :]) * tn[i[pair]][:, None, :]).sum(axis=2) > eps) & valid).any(axis=1)
+    above = ((((poly - p[:, None, :]) * n[:, None, :]).sum(axis=2) > eps) & valid).any(axis=1)
+    k = np.flatnonzero(above & _in_front(p, poly, np.take(cells.unit, piece, axis=0), cells.emits[piece], eps))
     f = np.zeros(len(pair))
-    f[above] = point_polygon_factor(ti[i[pair[above]]], tn[i[pair[above]]], poly[above], count[above], length_scale=scale)
+    f[k] = _factor_in_front(np.take(p, k, axis=0), np.take(n, k, axis=0), np.take(poly, k, axis=0), count[k])
     exact = np.bincount(pair, weights=f, minlength=len(i)) * cells.ratio[j]
     facing = np.bincount(pair, weights=above, minlength=len(i)) > 0
     return exact, facing
@@ -498,7 +472,9 @@ def _close_pairs(
     """Ordered pairs (i, j), i != j, closer than c * max(cell_size_i, cell_size_j), by a k-d tree."""
     pairs = cKDTree(points).query_pairs(r=c * float(cell_size.max()), output_type="ndarray").astype(np.int64)
     a, b = pairs[:, 0], pairs[:, 1]
-    close = np.linalg.norm(points[a] - points[b], axis=1) < c * np.maximum(cell_size[a], cell_size[b])
+    close = np.linalg.norm(np.take(points, a, axis=0) - np.take(points, b, axis=0), axis=1) < c * np.maximum(
+        cell_size[a], cell_size[b]
+    )
     a, b = a[close], b[close]
     return np.concatenate([a, b]), np.concatenate([b, a])
 
@@ -544,18 +520,21 @@ def near_field(
     scale = length_scale_of(points, cells.poly)
     i, j = _close_pairs(points, cell_size, c)
     # neighbours on the same plane (most of them) have kernel = exact = 0
-    d = points[j] - points[i]
+    pi, pj = np.take(points, i, axis=0), np.take(points, j, axis=0)
+    ni, nj = np.take(normals, i, axis=0), np.take(normals, j, axis=0)
+    d = pj - pi
     eps = TOL.on_surface * scale
-    coplanar = (np.abs((normals[i] * d).sum(axis=1)) <= eps) & (np.abs((normals[j] * d).sum(axis=1)) <= eps)
-    keep = ~coplanar & visibility.pair_visible(i, j)
+    coplanar = (np.abs((ni * d).sum(axis=1)) <= eps) & (np.abs((nj * d).sum(axis=1)) <= eps)
+    keep = np.flatnonzero(~coplanar & visibility.pair_visible(i, j))
     i, j = i[keep], j[keep]
+    pi, pj, ni, nj = (np.take(x, keep, axis=0) for x in (pi, pj, ni, nj))
     # chunks on threads: the exact factor is vectorised NumPy, which releases the GIL
     chunks = np.array_split(np.arange(len(i)), max(1, min(os.cpu_count() or 1, len(i) // _PAIRS_PER_THREAD)))
     with concurrent.futures.ThreadPoolExecutor(len(chunks)) as pool:
         parts = list(pool.map(lambda k: _exact_pairs(points, normals, cells, i[k], j[k], scale), chunks))
     exact, facing = np.concatenate([e for e, _ in parts]), np.concatenate([f for _, f in parts])
     r2 = np.maximum(r2_min[i], r2_min[j])
-    kernel = point_factor_pairs(points[i], normals[i], points[j], normals[j], area[j], r2)
+    kernel = point_factor_pairs(pi, ni, pj, nj, area[j], r2)
     keep = facing | (kernel != 0.0)
     i, j, exact, kernel = i[keep], j[keep], exact[keep], kernel[keep]
     order = np.lexsort((j, i))

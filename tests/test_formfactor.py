@@ -588,6 +588,30 @@ def test_gather_in_the_room_and_blocked():
 # one operator type, arrays and meshes apart
 
 
+def test_point_polygon_factor_is_direct_light_at_luminance_one_over_pi(rng):
+    """The exact factor is `direct.polygon_illuminance_padded` at L = 1/pi, with the
+    in-plane test of TOL.on_surface on top: direct's own front test is > 0, which
+    gives an edge-on polygon half the hemisphere 1e-12 in front of its plane."""
+    from nishita_jax.direct import polygon_illuminance_padded
+
+    hexagon = np.array([[np.cos(t), np.sin(t), 0.0] for t in np.linspace(0, 2 * np.pi, 7)[:-1]])
+    poly = np.repeat((hexagon @ Rotation.random(random_state=rng).as_matrix().T)[None], 50, 0)
+    pn = np.cross(poly[0, 1] - poly[0, 0], poly[0, 2] - poly[0, 0])
+    p = rng.normal(size=(50, 3)) + 0.5 * pn
+    n = rng.normal(size=(50, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    f = point_polygon_factor(p, n, poly, np.full(50, 6))
+    front = (p - poly[:, 0]) @ pn > 0
+    assert front.sum() > 20 and np.all(f[~front] == 0)
+    np.testing.assert_allclose(f[front], polygon_illuminance_padded(p, n, poly, np.full(50, 6), 1 / np.pi)[front],
+                               rtol=1e-13, atol=1e-16)
+    wall = np.array([[[0, -1, 0], [0, 1, 0], [0, 1, 1], [0, -1, 1]]], float)
+    near = np.array([[1e-12, 0.5, 0.0]])
+    up = np.array([[0, 0, 1.0]])
+    assert polygon_illuminance_padded(near, up, wall, np.array([4]), 1 / np.pi)[0] == pytest.approx(0.5)
+    assert point_polygon_factor(near, up, wall, np.array([4]))[0] == 0.0
+
+
 def test_one_operator_type(rng):
     m, v = formfactor_furnished_room((0, 0, 0), (3, 2.5, 2), (1, 1, 0), (2, 1.75, 0.75), 0.5)
     vis = FormfactorVisibility.from_dense(v)
