@@ -46,17 +46,17 @@ def outcodes(bounds: Float[NDArray, "P 2 3"], points: Float[NDArray, "m 3"]) -> 
 
 
 def behind_codes(
-    polyhedra: Sequence[ConvexPolyhedron], points: Float[NDArray, "m 3"], normals: Float[NDArray, "m 3"], on_face: float
+    polyhedra: Sequence[ConvexPolyhedron], points: Float[NDArray, "m 3"], normals: Float[NDArray, "m 3"], on_occluder: float
 ) -> Int[NDArray, "m W"]:
     """(m, ceil(P/8)) uint64: per point and solid, bit 6 of the solid's byte, the solid lies
-    behind the point's tangent plane (no vertex more than on_face, a length, in front of it)."""
+    behind the point's tangent plane (no vertex more than on_occluder, a length, in front of it)."""
     nw = (len(polyhedra) + 7) // 8
     bits = np.zeros((len(points), nw), dtype=np.uint64)
     offset = np.einsum("ij,ij->i", normals, points)
     for k, p in enumerate(polyhedra):
         support = np.max(p.vertices @ normals.T, axis=0) - offset
         w, byte = divmod(k, 8)
-        bits[:, w] |= (support <= on_face).astype(np.uint64) << np.uint64(8 * byte + _BEHIND_BIT)
+        bits[:, w] |= (support <= on_occluder).astype(np.uint64) << np.uint64(8 * byte + _BEHIND_BIT)
     return bits
 
 

@@ -21,7 +21,7 @@ slip between triangles of a shrunk and of a grown mesh, both.)
 A segment from a point on a solid's face leaves that face at once, yet it
 starts inside the grown mesh and would always end in step 3.  So each end is
 classified first: a point within h delta (h = TOL.embree_host) of exactly one
-solid (its host) has a face f of the host with F_f >= -TOL.on_face L (the
+solid (its host) has a face f of the host with F_f >= -TOL.on_occluder L (the
 face it lies on) that the segment may leave outwards (n_f . d > 0).  The host
 can then never block the segment (F_f only grows along it), and past t_a =
 (h delta - F_f) / (n_f . d) the segment is outside the host's grown mesh.  If
@@ -222,7 +222,7 @@ class SegmentEnds:
     hosts:  number of solids within the host reach of the point (0, 1 or 2),
             or -1 when there are more, or more faces through the point than _ROWS
     normal, f, slot: the faces of those solids through the point
-            (F >= -TOL.on_face L): unit normal, F at the point, and which host
+            (F >= -TOL.on_occluder L): unit normal, F at the point, and which host
             (0 or 1) they belong to; slot -1 pads
     clear:  a lower bound on the distance to every other solid
     safe:   the point is inside the float32 frame
@@ -262,10 +262,10 @@ class SegmentEnds:
 
 
 def classify_ends(
-    polyhedra: Sequence[ConvexPolyhedron], points: Float[NDArray, "m 3"], on_face: float, frame: Frame
+    polyhedra: Sequence[ConvexPolyhedron], points: Float[NDArray, "m 3"], on_occluder: float, frame: Frame
 ) -> SegmentEnds:
     """Classify points as segment ends: the solids within the host reach (looked up in
-    the frame's grid), their faces through the point (F >= -on_face, a length), and
+    the frame's grid), their faces through the point (F >= -on_occluder, a length), and
     the distance to the rest."""
     m = len(points)
     reach = frame.host_reach
@@ -296,7 +296,7 @@ def classify_ends(
         host[sel[first], 0] = k
         host[sel[which == 1], 1] = k
         for face in range(len(poly.planes)):
-            on = fk[face] >= -on_face
+            on = fk[face] >= -on_occluder
             at = sel[on]
             r = rows[at]
             room = (r < _ROWS) & (which[on] < 2)

@@ -42,10 +42,11 @@ class Tolerance:
     # --- visibility and form factors -------------------------------------
 
     #: relative to the length scale: half of `on_surface`.  A segment end
-    #: lies on a face of a solid, and a solid lies behind a point's tangent
-    #: plane, within this: strictly inside the `on_surface` by which solids
-    #: are shrunk for the occlusion test, so neither can contradict it.
-    on_face: float = 5e-10
+    #: lies on a face of an occluding solid, and an occluder lies behind a
+    #: point's tangent plane, within this: strictly inside the `on_surface` by
+    #: which solids are shrunk for the occlusion test, so neither can
+    #: contradict it.
+    on_occluder: float = 5e-10
     #: relative to the radius M (>= half the length scale) of the float32
     #: frame of Embree: the margin delta by which every solid is shrunk and
     #: grown for Embree, 400 times `ray_offset` and about 40 times the float32

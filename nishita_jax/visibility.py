@@ -255,7 +255,7 @@ def _frame_or_none(occ: Occluders, length_scale: float) -> Frame | None:
 
 def _ends(occ: Occluders, points: Float[NDArray, "m 3"], length_scale: float, frame: Frame) -> SegmentEnds:
     """The points classified as segment ends against the occluders (`_embree.classify_ends`)."""
-    return classify_ends(occ.polyhedra, points, TOL.on_face * length_scale, frame)
+    return classify_ends(occ.polyhedra, points, TOL.on_occluder * length_scale, frame)
 
 
 def segments_visible(
@@ -492,7 +492,7 @@ def visibility_matrix(
     frame = _frame_or_none(occluders, scale)
     ends = _ends(occluders, p, scale, frame) if frame is not None else None
     codes = outcodes(occluders.bounds, p)
-    behind = behind_codes(occluders.polyhedra, p, nrm, TOL.on_face * scale)
+    behind = behind_codes(occluders.polyhedra, p, nrm, TOL.on_occluder * scale)
     nb = (n + 7) // 8
     bits = np.full((n, nb), 0xFF, dtype=np.uint8)
     starts = list(range(0, n, tile))
@@ -556,7 +556,7 @@ def visibility_to_points(
     if frame is not None:
         ends_s, ends_p = _ends(occluders, src, scale, frame), _ends(occluders, p, scale, frame)
     codes_s, codes_p = outcodes(occluders.bounds, src), outcodes(occluders.bounds, p)
-    behind_p = behind_codes(occluders.polyhedra, p, nrm, TOL.on_face * scale)
+    behind_p = behind_codes(occluders.polyhedra, p, nrm, TOL.on_occluder * scale)
     own = np.einsum("ij,ij->i", nrm, p)
     rows_per = max(1, _CHUNK // len(p))
     starts = list(range(0, len(src), rows_per))

@@ -248,9 +248,9 @@ def test_packed_visibility_is_checked_and_reads_pairs(rng):
 
 
 def test_tolerances_of_the_float32_frame():
-    """The Embree frame's margins are TOL fields; on_face is half of on_surface, so that
+    """The Embree frame's margins are TOL fields; on_occluder is half of on_surface, so that
     a point on a face is never also inside the shrunk solid."""
-    assert TOL.on_face == 0.5 * TOL.on_surface
+    assert TOL.on_occluder == 0.5 * TOL.on_surface
     assert (TOL.embree_margin, TOL.embree_host, TOL.embree_safe_radius, TOL.embree_reach) == (4e-5, 2.0, 4.0, 0.02)
     with pytest.raises(ArgumentError, match="no Embree frame"):
         Occluders([DESK], use_embree=False).frame(5.0)
