@@ -14,7 +14,16 @@ if _os.environ.get("NISHITA_JAX_X64", "1") != "0":
     _jax.config.update("jax_enable_x64", True)
 
 from .errors import ArgumentError, GeometryError, IESError, InputError, InternalError, NishitaError, SceneError, UsageError
-from .formfactor import DenseFormFactors, TiledFormFactors, gather_matrix, make_operator, mesh_positions
+from .formfactor import (
+    AbstractFormFactors,
+    DenseFormFactors,
+    TiledFormFactors,
+    gather_matrix,
+    make_operator,
+    mesh_gather_matrix,
+    mesh_operator,
+)
+from .nearfield import mesh_positions
 from .geometry import ConvexPolyhedron, box_polyhedron, hull_polyhedron
 from .ies import Photometry, load_ies, parse_ies
 from .lights import DirectResult, Light, direct_illuminance
@@ -69,6 +78,7 @@ __all__ = [
     "ReflectanceBasis",
     "reflectance_basis",
     "BatchResult",
+    "AbstractFormFactors",
     "DenseFormFactors",
     "FitResult",
     "IESError",
@@ -81,6 +91,8 @@ __all__ = [
     "gather_matrix",
     "load_ies",
     "make_operator",
+    "mesh_gather_matrix",
+    "mesh_operator",
     "mesh_positions",
     "parse_ies",
     "result_name",
