@@ -19,25 +19,46 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from typing import Any, Sequence
+from typing import Iterator, Sequence
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from numpy.typing import DTypeLike
 
-from ._tolerance import TOL
 from ._types import Array, Float, Int, NDArray
 from .errors import InternalError, SceneError
+from .formfactor import DenseFormFactors, TiledFormFactors, make_operator, mesh_positions
+from .geometry import ConvexPolyhedron
+from .mesh import Mesh, build_mesh
+from .precision import check_float, default_float
+from .render import Picture, render
 from .scene import Scene
 from .sensors import Targets, scene_targets, target_weights, targets_on_faces
-from .solve import Series
+from .shadows import DirectResult, direct_illuminance
+from .solve import InterreflectionSolution, LinearSolve, Series, result_name, solve_interreflection
+from .stats import JSONValue, Skipped, TargetCounts, WarmStartStats, plain, stage_summary
+from .visibility import Occluders, PackedVisibility, visibility_matrix
+from .warmstart import ReflectanceBasis, basis_guess, reflectance_basis
 
-__all__ = ["Prepared", "Result", "prepare", "illuminance_model", "evaluate", "solve_scene", "render_scene", "method_for"]
+__all__ = ["Prepared", "Result", "ModelArrays", "FormFactors", "Method", "prepare", "illuminance_model", "evaluate",
+           "solve_scene", "render_scene", "method_for"]
+
+#: the form-factor operator (the formfactor branch names one abstract type for both)
+FormFactors = DenseFormFactors | TiledFormFactors
+#: how the interreflection is summed: the bounce series (eqs. 8-9) or the linear solve
+Method = Series | LinearSolve
 
 
 class ModelArrays(eqx.Module):
-    """Geometry-only arrays the JAX model reads (passed as arguments, never closed over)."""
+    """Geometry-only arrays the JAX model reads (passed as arguments, never closed over).
+
+    direct_mesh (L, n) and direct_targets (L, T): lux per light; bilinear_index
+    and bilinear_weight (T, 4): the lookup of eqs. 11-13; gather_rows (Tg, n):
+    the final gather of the targets in gather_targets (Tg,); float arrays in
+    `precision.default_float`, index arrays int32.
+    """
 
     direct_mesh: Float[Array, "L n"]
     point_material: Int[Array, " n"]
@@ -50,18 +71,25 @@ class ModelArrays(eqx.Module):
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Prepared:
+    """Everything `prepare` computed from the geometry; `evaluate` adds the reflectances.
+
+    seconds: wall time per stage ('mesh', 'direct', 'visibility',
+    'form_factors', 'sensors'[, 'warm_start']); stats: what each stage
+    skipped (the JSON's ``skipped``); basis: the warm start's basis when
+    prepared with ``warm_start=True``.
+    """
+
     scene: Scene
-    mesh: Any
+    mesh: Mesh
     targets: Targets
     arrays: ModelArrays
-    operator: Any
-    operator_unshadowed: Any | None
+    operator: FormFactors
+    operator_unshadowed: FormFactors | None
     material_names: tuple[str, ...]
     light_names: tuple[str, ...]
-    seconds: dict
-    stats: dict
-    # a `warmstart.ReflectanceBasis` when prepared with warm_start=True
-    basis: Any | None = None
+    seconds: dict[str, float]
+    stats: Skipped
+    basis: ReflectanceBasis | None = None
 
     def reflectance_vector(self, reflectance: dict[str, float] | None = None) -> Float[NDArray, " M"]:
         mats = {**self.scene.materials, **(reflectance or {})}
@@ -74,43 +102,48 @@ def _owner_of_points(scene: Scene, surface_index: NDArray) -> NDArray:
     return np.where(surface_index >= offset, surface_index - offset, -1)
 
 
-def method_for(scene: Scene):
-    from .solve import LinearSolve, Series
-
+def method_for(scene: Scene) -> Method:
+    """The interreflection method the scene's ``[solve]`` table asks for."""
     s = scene.solve
     if s.method == "solve":
         return LinearSolve()
     return Series(bounces=None if s.bounces == "auto" else int(s.bounces), rtol=s.tol)
 
 
-def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bool = False, dtype=None,
+class _Clock:
+    """Seconds per stage: `lap` charges the time since the last lap to a stage."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+        self._last = time.perf_counter()
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.seconds[name] = self.seconds.get(name, 0.0) + now - self._last
+        self._last = now
+
+
+def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bool = False, dtype: DTypeLike | None = None,
             warm_start: bool = False) -> Prepared:
     """All the geometry-only work for `scene` (see the module docstring).
 
+    width: the mesh width W of eq. (10), default the scene's.
+    unshadowed_operator: also build the form factors without shadow functions
+    (every v_ij = 1), for the lower-left panel of Fig. 5e.
+    dtype: of the form factors, float32 or float64; default float64 when
+    JAX's float64 is on (`nishita_jax.enable_float64`), else float32.
+    float64 while it is off is refused (`ArgumentError`) before any work.
+    The other arrays are always in `precision.default_float`.
     warm_start: also build a `warmstart.ReflectanceBasis` at the scene's
     reflectances (dense form factors only; one product G U), so that every
     `evaluate` with other reflectances starts its series from a Galerkin
     guess: 2-3 products with G instead of about 10, for loops such as a fit.
     """
-    from .formfactor import make_operator, mesh_positions
-    from .mesh import build_mesh
-    from .shadows import direct_illuminance
-    from .visibility import Occluders, PackedVisibility, visibility_matrix
-
-    seconds: dict[str, float] = {}
-    stats: dict[str, Any] = {}
-    clock = time.perf_counter()
-
-    def lap(name: str) -> None:
-        nonlocal clock
-        now = time.perf_counter()
-        seconds[name] = seconds.get(name, 0.0) + now - clock
-        clock = now
-
+    dtype = check_float(dtype)
+    clock = _Clock()
     scale = scene.length_scale
     mesh = build_mesh(scene, width if width is not None else scene.mesh.width)
-    stats["mesh"] = dict(mesh.stats)
-    lap("mesh")
+    clock.lap("mesh")
 
     # Every mesh quantity (E0, v_ij, form factors) is evaluated at the area
     # centroid of what the point stands for, not at its node: a node on a room
@@ -118,80 +151,93 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
     positions = mesh_positions(mesh)
     occluder_polys = [s.polyhedron for s in scene.solids]
     shadows = scene.solve.shadows
-    mesh_owner = _owner_of_points(scene, mesh.surface)
-    direct_mesh = direct_illuminance(positions, mesh.normals, scene.lights, occluder_polys, owner=mesh_owner,
-                                     length_scale=scale, shadows=shadows)
     targets = scene_targets(scene)
     target_face, target_owner, covered = targets_on_faces(scene, mesh, targets)
-    direct_targets = direct_illuminance(targets.points, targets.normals, scene.lights, occluder_polys, owner=target_owner,
-                                        length_scale=scale, shadows=shadows)
-    stats["direct"] = {"mesh": getattr(direct_mesh, "stats", {}), "targets": getattr(direct_targets, "stats", {})}
-    lap("direct")
+    direct_mesh, direct_targets = _direct_light(scene, mesh, positions, targets, target_owner, occluder_polys)
+    clock.lap("direct")
 
     occluders = Occluders(occluder_polys)
     if shadows:
         vis = visibility_matrix(occluders, positions, mesh.normals, length_scale=scale)
     else:
         vis = PackedVisibility.all_ones(mesh.n)
-    stats["visibility"] = getattr(vis, "stats", {})
-    lap("visibility")
+    clock.lap("visibility")
 
     operator = make_operator(mesh, vis, dtype=dtype)
     operator_unshadowed = None
     if unshadowed_operator:
         operator_unshadowed = make_operator(mesh, PackedVisibility.all_ones(mesh.n), dtype=dtype)
-    stats["form_factors"] = getattr(operator, "stats", {})
-    lap("form_factors")
+    clock.lap("form_factors")
 
-    T = len(targets.points)
     idx, w, gather_targets, rows = target_weights(mesh, positions, targets, target_face, covered, occluders, length_scale=scale, shadows=shadows,
                                                   surfaces=scene.surfaces)
-    stats["targets"] = {"interpolated": int(T - len(gather_targets)), "gathered": int(len(gather_targets))}
-    lap("sensors")
+    clock.lap("sensors")
 
-    material_names = tuple(mesh.material_names)
-    ftype = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
-    arrays = ModelArrays(
-        direct_mesh=jnp.asarray(np.asarray(direct_mesh.per_light).reshape(len(scene.lights), mesh.n), dtype=ftype),
+    arrays = _model_arrays(mesh, len(scene.lights), len(targets.points), direct_mesh, direct_targets, idx, w, rows, gather_targets)
+    basis, warm = None, None
+    if warm_start:
+        basis, warm = _warm_basis(scene, mesh, operator, arrays)
+        clock.lap("warm_start")
+    T = len(targets.points)
+    stats = Skipped(mesh=stage_summary(mesh.stats), direct_mesh=stage_summary(direct_mesh.stats),
+                    direct_targets=stage_summary(direct_targets.stats), visibility=stage_summary(vis.stats),
+                    form_factors=stage_summary(operator.stats),
+                    targets=TargetCounts(interpolated=int(T - len(gather_targets)), gathered=int(len(gather_targets))), warm_start=warm)
+    light_names = tuple(f"light[{k}]" for k in range(len(scene.lights)))
+    return Prepared(scene, mesh, targets, arrays, operator, operator_unshadowed, tuple(mesh.material_names), light_names,
+                    clock.seconds, stats, basis)
+
+
+def _direct_light(scene: Scene, mesh: Mesh, positions: Float[NDArray, "n 3"], targets: Targets, target_owner: NDArray,
+                  occluders: list[ConvexPolyhedron]) -> tuple[DirectResult, DirectResult]:
+    """Direct illuminance with shadows (Appendix) at the mesh points and at the targets."""
+    scale, shadows = scene.length_scale, scene.solve.shadows
+    mesh_owner = _owner_of_points(scene, mesh.surface)
+    direct_mesh = direct_illuminance(positions, mesh.normals, scene.lights, occluders, owner=mesh_owner,
+                                     length_scale=scale, shadows=shadows)
+    direct_targets = direct_illuminance(targets.points, targets.normals, scene.lights, occluders, owner=target_owner,
+                                        length_scale=scale, shadows=shadows)
+    return direct_mesh, direct_targets
+
+
+def _model_arrays(mesh: Mesh, n_lights: int, T: int, direct_mesh: DirectResult, direct_targets: DirectResult, idx: NDArray,
+                  w: NDArray, rows: NDArray, gather_targets: NDArray) -> ModelArrays:
+    ftype = default_float()
+    return ModelArrays(
+        direct_mesh=jnp.asarray(np.asarray(direct_mesh.per_light).reshape(n_lights, mesh.n), dtype=ftype),
         point_material=jnp.asarray(mesh.material, dtype=jnp.int32),
-        direct_targets=jnp.asarray(np.asarray(direct_targets.per_light).reshape(len(scene.lights), T), dtype=ftype),
+        direct_targets=jnp.asarray(np.asarray(direct_targets.per_light).reshape(n_lights, T), dtype=ftype),
         bilinear_index=jnp.asarray(idx, dtype=jnp.int32),
         bilinear_weight=jnp.asarray(w, dtype=ftype),
         gather_rows=jnp.asarray(rows, dtype=ftype),
         gather_targets=jnp.asarray(gather_targets, dtype=jnp.int32),
     )
-    light_names = tuple(f"light[{k}]" for k in range(len(scene.lights)))
-    basis = None
-    if warm_start:
-        from .warmstart import reflectance_basis
-
-        if getattr(operator, "kind", "") == "dense" and mesh.n:
-            rho0 = np.array([scene.materials[m] for m in material_names], dtype=np.float64)
-            basis = reflectance_basis(operator, arrays.point_material, arrays.direct_mesh, rho0)
-            stats["warm_start"] = {"basis_vectors": int(basis.gu.shape[1])}
-        else:
-            stats["warm_start"] = {"basis_vectors": 0, "why": "tiled form factors (or no mesh): no basis, cold starts"}
-        lap("warm_start")
-    return Prepared(scene, mesh, targets, arrays, operator, operator_unshadowed, material_names, light_names, seconds, stats, basis)
 
 
-def _warm(basis, method) -> bool:
+def _warm_basis(scene: Scene, mesh: Mesh, operator: FormFactors, arrays: ModelArrays) -> tuple[ReflectanceBasis | None, WarmStartStats]:
+    """The warm start's basis at the scene's reflectances (dense form factors only)."""
+    if getattr(operator, "kind", "") == "dense" and mesh.n:
+        rho0 = np.array([scene.materials[m] for m in mesh.material_names], dtype=np.float64)
+        basis = reflectance_basis(operator, arrays.point_material, arrays.direct_mesh, rho0)
+        return basis, WarmStartStats(basis_vectors=int(basis.gu.shape[1]))
+    return None, WarmStartStats(basis_vectors=0, why="tiled form factors (or no mesh): no basis, cold starts")
+
+
+def _warm(basis: ReflectanceBasis | None, method: Method) -> bool:
     """Does this solve start from the basis' guess?  Only an "auto" series: a fixed K is the
     K-bounce sum itself, and a linear solve needs no start."""
     return basis is not None and isinstance(method, Series) and method.bounces is None
 
 
-def illuminance_model(arrays: ModelArrays, operator, rho_materials: Float[Array, " M"], light_scale: Float[Array, " L"], method,
-                      basis=None):
+def illuminance_model(arrays: ModelArrays, operator: FormFactors, rho_materials: Float[Array, " M"], light_scale: Float[Array, " L"],
+                      method: Method, basis: ReflectanceBasis | None = None
+                      ) -> tuple[Float[Array, " n"], Float[Array, " n"], Float[Array, " T"], Float[Array, " T"], InterreflectionSolution]:
     """Pure JAX: (E at mesh points, E0 at mesh points, direct, indirect at targets, solution).
 
     Everything geometric comes in through `arrays` and `operator`; only the
     reflectances and the light scales are variables.  basis: a
     `warmstart.ReflectanceBasis`, whose guess starts an "auto" series.
     """
-    from .solve import solve_interreflection
-    from .warmstart import basis_guess
-
     rho = rho_materials[arrays.point_material]
     e0 = light_scale @ arrays.direct_mesh
     guess = basis_guess(basis, rho_materials, light_scale, e0) if _warm(basis, method) else None
@@ -212,23 +258,30 @@ _model_jit = eqx.filter_jit(illuminance_model)
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Result:
+    """One evaluation: illuminance in lux at the mesh points and at the targets (sensors, then grid points).
+
+    bounces: summed (-1 for a linear solve); method: what ran; result_code:
+    the series' or solve's `solve.result_name`; seconds: the prepare's
+    stages and 'bounces'.
+    """
+
     scene: Scene
     prepared: Prepared
-    mesh_total: NDArray
-    mesh_direct: NDArray
-    target_direct: NDArray
-    target_indirect: NDArray
+    mesh_total: Float[NDArray, " n"]
+    mesh_direct: Float[NDArray, " n"]
+    target_direct: Float[NDArray, " T"]
+    target_indirect: Float[NDArray, " T"]
     bounces: int
     method: str
     result_code: str
-    seconds: dict
+    seconds: dict[str, float]
 
     @property
     def mesh_points(self) -> int:
         return int(self.prepared.mesh.n)
 
     @property
-    def mesh_indirect(self) -> NDArray:
+    def mesh_indirect(self) -> Float[NDArray, " n"]:
         return self.mesh_total - self.mesh_direct
 
     @property
@@ -236,7 +289,7 @@ class Result:
         return str(getattr(self.prepared.operator, "kind", type(self.prepared.operator).__name__))
 
     @property
-    def target_total(self) -> NDArray:
+    def target_total(self) -> Float[NDArray, " T"]:
         return self.target_direct + self.target_indirect
 
     @property
@@ -244,24 +297,26 @@ class Result:
         return self.prepared.targets.names[: self.prepared.targets.n_sensors]
 
     @property
-    def sensor_direct(self) -> NDArray:
+    def sensor_direct(self) -> Float[NDArray, " S"]:
         return self.target_direct[: self.prepared.targets.n_sensors]
 
     @property
-    def sensor_indirect(self) -> NDArray:
+    def sensor_indirect(self) -> Float[NDArray, " S"]:
         return self.target_indirect[: self.prepared.targets.n_sensors]
 
     @property
-    def sensor_total(self) -> NDArray:
+    def sensor_total(self) -> Float[NDArray, " S"]:
         return self.target_total[: self.prepared.targets.n_sensors]
 
-    def rows(self):
+    def rows(self) -> Iterator[tuple[str, Float[NDArray, " 3"], Float[NDArray, " 3"], float, float, float]]:
+        """(name, point, normal, direct, indirect, total) per target: the rows of the CSV."""
         t = self.prepared.targets
         for k, name in enumerate(t.names):
             yield name, t.points[k], t.normals[k], self.target_direct[k], self.target_indirect[k], self.target_total[k]
 
-    def grid_stats(self) -> list[dict]:
-        out = []
+    def grid_stats(self) -> list[dict[str, str | float]]:
+        """Per grid: name, min, mean, max (lux) and uniformity min / mean."""
+        out: list[dict[str, str | float]] = []
         for name, sl in self.prepared.targets.grid_slices:
             e = self.target_total[sl]
             mean = float(e.mean())
@@ -269,8 +324,9 @@ class Result:
                         "uniformity": float(e.min() / mean) if mean > 0 else 0.0})
         return out
 
-    def summary(self) -> dict:
-        return {
+    def summary(self) -> dict[str, JSONValue]:
+        """The JSON of ``nishita-jax solve --json`` (JSON values only; a NaN is refused)."""
+        out = plain({
             "scene": self.scene.name,
             "mesh_points": self.mesh_points,
             "mesh_width": float(self.prepared.mesh.width),
@@ -285,35 +341,26 @@ class Result:
                 {"name": n, "direct": float(d), "indirect": float(i), "total": float(d + i)}
                 for n, d, i in zip(self.sensor_names, self.sensor_direct, self.sensor_indirect)
             ],
-            "skipped": _plain(self.prepared.stats),
-        }
-
-
-def _plain(x):
-    if isinstance(x, dict):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (np.floating, float)):
-        return float(x)
-    if isinstance(x, np.ndarray):
-        return _plain(x.tolist())
-    if isinstance(x, (int, str, bool)) or x is None:
-        return x
-    return str(x)
+            "skipped": self.prepared.stats.summary(),
+        })
+        assert isinstance(out, dict)
+        return out
 
 
 def evaluate(prepared: Prepared, reflectance: dict[str, float] | None = None, light_scale: Sequence[float] | None = None,
-             method=None) -> Result:
+             method: Method | None = None) -> Result:
+    """The interreflection at `reflectance` (materials not named keep the scene's) and `light_scale` (L,), default 1.
+
+    method: default from the scene (`method_for`).  An "auto" series that
+    does not converge is replaced by the linear solve (said in `Result.method`).
+    """
     scene = prepared.scene
     method = method if method is not None else method_for(scene)
     t0 = time.perf_counter()
     rho = jnp.asarray(prepared.reflectance_vector(reflectance))
     scale = jnp.ones(len(scene.lights)) if light_scale is None else jnp.asarray(light_scale, dtype=rho.dtype)
     total, e0, d_t, i_t, sol = _model_jit(prepared.arrays, prepared.operator, rho, scale, method, prepared.basis)
-    code = _result_name(sol)
+    code = result_name(sol.result)
     name = type(method).__name__
     if _warm(prepared.basis, method):
         name += " (warm start)"
@@ -321,10 +368,8 @@ def evaluate(prepared: Prepared, reflectance: dict[str, float] | None = None, li
     if code == "max_bounces_reached" and isinstance(method, Series) and method.bounces is None:
         # "auto" promises the converged sum; near rho = 1 the series would need
         # thousands of bounces, which the linear solve gets in one go
-        from .solve import LinearSolve
-
         total, e0, d_t, i_t, sol = _model_jit(prepared.arrays, prepared.operator, rho, scale, LinearSolve())
-        code, name, bounces = _result_name(sol), f"Series({bounces} bounces, not converged) -> LinearSolve", -1
+        code, name, bounces = result_name(sol.result), f"Series({bounces} bounces, not converged) -> LinearSolve", -1
     total, e0, d_t, i_t = (np.asarray(jax.block_until_ready(a), dtype=np.float64) for a in (total, e0, d_t, i_t))
     seconds = dict(prepared.seconds)
     seconds["bounces"] = time.perf_counter() - t0
@@ -334,22 +379,13 @@ def evaluate(prepared: Prepared, reflectance: dict[str, float] | None = None, li
     return Result(scene, prepared, total, e0, d_t, i_t, bounces, name, code, seconds)
 
 
-def _result_name(sol) -> str:
-    from . import solve as _solve
-
-    name_of = getattr(_solve, "result_name", None)
-    if name_of is not None:
-        return str(name_of(sol.result))
-    return str(np.asarray(sol.result))
+def solve_scene(scene: Scene, *, width: float | None = None, dtype: DTypeLike | None = None, warm_start: bool = False) -> Result:
+    """`evaluate` of `prepare` (same options): what ``nishita-jax solve`` runs."""
+    return evaluate(prepare(scene, width=width, dtype=dtype, warm_start=warm_start))
 
 
-def solve_scene(scene: Scene, **kwargs) -> Result:
-    return evaluate(prepare(scene, **kwargs))
-
-
-def render_scene(scene: Scene, *, view: str = "luminance", samples: int | None = None, isolux: bool = False):
-    from .render import render
-
+def render_scene(scene: Scene, *, view: str = "luminance", samples: int | None = None, isolux: bool = False) -> Picture:
+    """The camera's view (`render.render`) after a prepare and evaluate; "panels" also solves without shadows."""
     if scene.camera is None:
         raise SceneError("camera: missing (render needs a [camera] table)")
     prepared = prepare(scene, unshadowed_operator=(view == "panels"))

@@ -8,43 +8,28 @@ from __future__ import annotations
 
 import csv
 import json
-import math
-from typing import IO, Any
+from typing import IO
 
 import numpy as np
 
-from .errors import InternalError
+from .mesh import Mesh
+from .pipeline import Result
+from .scene import Scene
+from .stats import plain
+from .uncertainty import FitResult
 
-__all__ = ["describe_scene", "solve_summary", "write_solve_csv", "write_solve_json", "fit_summary", "write_fit_json", "finite"]
+__all__ = ["describe_scene", "solve_summary", "write_solve_csv", "write_solve_json", "fit_summary", "write_fit_json", "CSV_HEADER"]
 
 CSV_HEADER = ["name", "x", "y", "z", "nx", "ny", "nz", "direct", "indirect", "total"]
 
 
-def finite(x: Any) -> Any:
-    """Refuse to let a NaN or Inf reach an output file."""
-    if isinstance(x, dict):
-        return {k: finite(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [finite(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return finite(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        if not math.isfinite(float(x)):
-            raise InternalError("a non-finite number was about to be written; this is a bug, please report it")
-        return float(x)
-    if isinstance(x, np.integer):
-        return int(x)
-    return x
-
-
 def _num(x: float) -> str:
-    x = float(x)
-    if not math.isfinite(x):
-        raise InternalError("a non-finite number was about to be written; this is a bug, please report it")
-    return repr(x)
+    """The shortest text that reads back as the same float; a NaN or an infinity is refused (`stats.plain`)."""
+    return repr(plain(float(x)))
 
 
-def describe_scene(scene, mesh, *, seconds: float) -> str:
+def describe_scene(scene: Scene, mesh: Mesh, *, seconds: float) -> str:
+    """What `check` prints: the scene's parts, its mesh face by face, what the mesh skipped, the memory it needs."""
     lines = [f"scene: {scene.name or '(unnamed)'}" + (f"  [{scene.source_path}]" if scene.source_path else "")]
     lo, hi = scene.bounds()
     lines.append(f"extent: {hi[0] - lo[0]:.3g} x {hi[1] - lo[1]:.3g} x {hi[2] - lo[2]:.3g} m")
@@ -79,7 +64,8 @@ def _bytes(b: float) -> str:
     return f"{b:.3g} GiB"
 
 
-def solve_summary(result) -> str:
+def solve_summary(result: Result) -> str:
+    """What `solve` prints: mesh, bounces, seconds per stage, the sensors' lux and each grid's statistics."""
     lines = [f"scene: {result.scene.name or '(unnamed)'}"]
     lines.append(
         f"mesh points: {result.mesh_points}; bounces: {result.bounces if result.bounces >= 0 else 'all'} ({result.method}); "
@@ -100,19 +86,22 @@ def solve_summary(result) -> str:
     return "\n".join(lines)
 
 
-def write_solve_csv(result, fh: IO[str]) -> None:
+def write_solve_csv(result: Result, fh: IO[str]) -> None:
+    """One row per sensor, then per grid point: `CSV_HEADER`, shortest round-trip floats."""
     writer = csv.writer(fh, lineterminator="\n")
     writer.writerow(CSV_HEADER)
     for name, p, n, d, i, t in result.rows():
         writer.writerow([name, *map(_num, p), *map(_num, n), _num(d), _num(i), _num(t)])
 
 
-def write_solve_json(result, fh: IO[str]) -> None:
-    json.dump(finite(result.summary()), fh, indent=2, allow_nan=False)
+def write_solve_json(result: Result, fh: IO[str]) -> None:
+    """`Result.summary` as indented JSON."""
+    json.dump(plain(result.summary()), fh, indent=2, allow_nan=False)
     fh.write("\n")
 
 
-def fit_summary(result) -> str:
+def fit_summary(result: FitResult) -> str:
+    """What `fit` prints: start, fitted value and standard error per parameter, residuals, warnings."""
     lines = [f"fit: {result.message}"]
     lines.append(f"{'material':<16} {'start':>8} {'fitted':>8} {'std err':>8}")
     for name in result.reflectance:
@@ -131,6 +120,7 @@ def fit_summary(result) -> str:
     return "\n".join(lines)
 
 
-def write_fit_json(result, fh: IO[str]) -> None:
-    json.dump(finite(result.summary()), fh, indent=2, allow_nan=False)
+def write_fit_json(result: FitResult, fh: IO[str]) -> None:
+    """`FitResult.summary` as indented JSON."""
+    json.dump(plain(result.summary()), fh, indent=2, allow_nan=False)
     fh.write("\n")
