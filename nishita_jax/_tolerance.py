@@ -17,6 +17,26 @@ import dataclasses
 
 @dataclasses.dataclass(frozen=True)
 class Tolerance:
+    # --- fitting (fit.py, uncertainty.py) ----------------------------------
+
+    #: a free parameter whose whole range (a reflectance's [0, 1], a light
+    #: scale's own value) moves the weighted sensor values by less than this
+    #: fraction of the weighted readings is seen by no sensor.
+    fit_unseen: float = 1e-7
+    #: condition number of the column-normalised Jacobian above which a fit
+    #: is called ill-conditioned (standard errors large, parameters correlated) ...
+    fit_ill_conditioned: float = 1e4
+    #: ... and above which a direction is treated as not determined at all.
+    fit_singular: float = 1e10
+    #: a parameter whose component in a direction that is not determined
+    #: exceeds this is itself not determined.
+    fit_null_component: float = 1e-3
+    #: a parameter whose component in the weakest direction exceeds this is
+    #: named in the ill-conditioning warning.
+    fit_weak_component: float = 0.2
+    #: start values are pulled this far inside (0, 1) so that their logit is finite.
+    fit_edge: float = 1e-6
+
     # --- shared by every stage -------------------------------------------
 
     #: a polygon is planar if no vertex is further than this (times its own

@@ -15,7 +15,6 @@ as a compiled loop over vmapped chunks (`default_chunk`).
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import time
 from typing import Mapping, Sequence
@@ -25,14 +24,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._types import Float, Int, NDArray
+from ._types import Array, Float, Int, NDArray
 from .errors import ArgumentError, InternalError
-from .pipeline import Prepared, illuminance_model, method_for
+from .pipeline import FormFactors, Method, ModelArrays, Prepared, illuminance_model, method_for
+from .sensors import Targets
+from .solve import RESULTS
 
 __all__ = [ "BatchResult", "solve_batch", "reflectance_matrix", "default_chunk", "CHUNK_BYTES"]
 
-# Python-side trace counter: the tests check one compilation per batch shape.
-_TRACES: collections.Counter = collections.Counter()
+#: the reflectances of a batch: a (B, M) array, or B dicts material -> reflectance
+Reflectances = Float[NDArray, "B M"] | Sequence[Mapping[str, float]]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -61,7 +62,7 @@ class BatchResult:
     mesh_direct: Float[NDArray, "B n"]
     bounces: Int[NDArray, " B"]
     results: tuple[str, ...]
-    seconds: dict
+    seconds: dict[str, float]
 
     @property
     def size(self) -> int:
@@ -83,7 +84,7 @@ class BatchResult:
     def mesh_indirect(self) -> Float[NDArray, "B n"]:
         return self.mesh_total - self.mesh_direct
 
-    def grid_total(self, name: str, targets) -> Float[NDArray, "B g"]:
+    def grid_total(self, name: str, targets: Targets) -> Float[NDArray, "B g"]:
         """(B, nu*nv) total illuminance of one grid; `targets` is `prepared.targets`."""
         for grid, sl in targets.grid_slices:
             if grid == name:
@@ -91,7 +92,7 @@ class BatchResult:
         raise ArgumentError(f"no grid named {name!r} (grids: {', '.join(g for g, _ in targets.grid_slices) or 'none'})")
 
 
-def reflectance_matrix(prepared: Prepared, reflectances) -> Float[NDArray, "B M"]:
+def reflectance_matrix(prepared: Prepared, reflectances: Reflectances) -> Float[NDArray, "B M"]:
     """(B, M) reflectances from a (B, M) array or a list of dicts material -> value
     (materials a dict leaves out keep the scene's value)."""
     names = prepared.material_names
@@ -116,7 +117,8 @@ def reflectance_matrix(prepared: Prepared, reflectances) -> Float[NDArray, "B M"
     return rho
 
 
-def _light_matrix(light_scales, batch: int, n_lights: int) -> Float[NDArray, "B L"]:
+def _light_matrix(light_scales: Float[NDArray, "B L"] | Float[NDArray, " L"] | None, batch: int, n_lights: int
+                  ) -> Float[NDArray, "B L"]:
     if light_scales is None:
         return np.ones((batch, n_lights))
     s = np.asarray(light_scales, dtype=np.float64)
@@ -129,7 +131,11 @@ def _light_matrix(light_scales, batch: int, n_lights: int) -> Float[NDArray, "B 
     return s
 
 
-def _one(method, arrays, operator, rho, scale):
+#: one member's (E at the mesh points, E0 there, direct and indirect at the targets, bounces, result code)
+_Member = tuple[Float[Array, "*B n"], Float[Array, "*B n"], Float[Array, "*B T"], Float[Array, "*B T"], Int[Array, "*B"], RESULTS]
+
+
+def _one(method: Method, arrays: ModelArrays, operator: FormFactors, rho: Float[Array, " M"], scale: Float[Array, " L"]) -> _Member:
     total, e0, d_t, i_t, sol = illuminance_model(arrays, operator, rho, scale, method)
     return total, e0, d_t, i_t, sol.bounces_used, sol.result
 
@@ -150,8 +156,9 @@ def default_chunk(n: int, itemsize: int = 8) -> int:
 
 
 @eqx.filter_jit
-def _batched(arrays, operator, rho, scale, method, chunk: int):
-    _TRACES["batch"] += 1
+@eqx.debug.assert_max_traces(max_traces=None)  # counted, not limited: the tests read the count per batch shape
+def _batched(arrays: ModelArrays, operator: FormFactors, rho: Float[Array, "B M"], scale: Float[Array, "B L"], method: Method,
+             chunk: int) -> _Member:
     # geometry unbatched: one copy of the operator serves every member.  lax.map
     # runs the batch as a loop over vmapped chunks (all of it at once when it
     # fits); chunk 1 is a plain compiled loop, members one by one, no vmap at all
@@ -161,10 +168,10 @@ def _batched(arrays, operator, rho, scale, method, chunk: int):
 
 def solve_batch(
     prepared: Prepared,
-    reflectances,
-    light_scales=None,
+    reflectances: Reflectances,
+    light_scales: Float[NDArray, "B L"] | Float[NDArray, " L"] | None = None,
     *,
-    method=None,
+    method: Method | None = None,
     chunk: int | None = None,
 ) -> BatchResult:
     """B solves at once.
@@ -214,9 +221,7 @@ def solve_batch(
     )
 
 
-def _result_names(result, batch: int) -> tuple[str, ...]:
-    from .solve import RESULTS
-
+def _result_names(result: RESULTS, batch: int) -> tuple[str, ...]:
     names = np.full(batch, "unknown", dtype=object)
     for k in ("successful", "max_bounces_reached", "nonfinite", "diverging"):
         names[np.asarray(result == getattr(RESULTS, k)).reshape(batch)] = k

@@ -32,17 +32,9 @@ Bounds.  A reflectance must stay in (0, 1) and a light scale above 0; the
 solver works on unbounded variables z = logit(rho) and u = log(c), and the
 reported values are sigmoid(z) and exp(u).
 
-Uncertainty.  At the optimum the Jacobian J of the (weighted) residuals is
-taken with respect to the reflectances and scales themselves (not z, u), and
-the usual asymptotic covariance is
-
-    cov = s^2 (J^T J)^-1,   s^2 = RSS / (m - p),
-
-m readings, p unknowns.  A free material that no sensor sees (directly or
-through interreflection) has a zero column in J; it is left at its starting
-value, named in the warnings, and given the standard error 1/sqrt(12) of a
-reflectance known only to lie in [0, 1] (a light scale: its own value), as is
-every parameter in a direction where J^T J is numerically singular.
+Uncertainty.  The covariance of the fitted parameters and the warnings about
+those no sensor sees or the readings cannot separate: `nishita_jax.uncertainty`,
+which also holds `FitResult`.
 """
 
 from __future__ import annotations
@@ -52,7 +44,7 @@ import dataclasses
 import math
 import time
 from functools import partial
-from typing import Any, Mapping, Sequence
+from typing import Literal, Mapping, Sequence
 
 import equinox as eqx
 import jax
@@ -60,45 +52,85 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
+from ._tolerance import TOL
 from ._types import Array, Float, Int, NDArray
 from .errors import ArgumentError, InternalError, SceneError
-from .pipeline import Prepared, illuminance_model, method_for, prepare
+from .formfactor import TiledFormFactors
+from .pipeline import FormFactors, Method, ModelArrays, Prepared, illuminance_model, method_for, prepare
 from .scene import Scene
+from .solve import RESULTS, InterreflectionSolution, result_name
+from .uncertainty import PRIOR_STD, FitResult, parameter_uncertainty
 
-__all__ = [ "FitResult", "SensorJacobian", "fit", "fit_scene", "sensor_jacobian", "SOLVERS", "PRIOR_STD"]
+__all__ = ["FitResult", "SensorJacobian", "fit", "fit_scene", "sensor_jacobian", "SOLVERS", "PRIOR_STD"]
 
 #: the least-squares solvers `fit` accepts.
 SOLVERS = ("levenberg-marquardt", "gauss-newton")
 
-#: standard deviation of a reflectance known only to lie in [0, 1]: what an
-#: unidentifiable reflectance is reported with.
-PRIOR_STD = 1.0 / math.sqrt(12.0)
-
-#: a free parameter whose whole range moves the (weighted) sensor values by
-#: less than this fraction of the readings is seen by no sensor.
-_UNSEEN_REL = 1e-7
-
-#: condition number of the column-normalised Jacobian above which the fit is
-#: called ill-conditioned (standard errors large, parameters correlated) ...
-_ILL_COND = 1e4
-#: ... and above which a direction is treated as not determined at all.
-_SINGULAR_COND = 1e10
-
-#: start values are pulled this far inside (0, 1) so that their logit is finite.
-_EDGE = 1e-6
-
-# Python-side trace counters: the tests check that a fit compiles once.
-_TRACES: collections.Counter = collections.Counter()
+Solver = optx.LevenbergMarquardt | optx.GaussNewton
 
 
 # ----------------------------------------------------------------------------- the model
 
 
+@eqx.filter_custom_jvp
+def _forward_matvec(x: Float[Array, " n"], operator: TiledFormFactors) -> Float[Array, " n"]:
+    return operator.matvec(x)
+
+
+@_forward_matvec.def_jvp
+def _forward_matvec_jvp(primals, tangents):
+    x, operator = primals
+    t_x, _ = tangents
+    y = operator.matvec(x)
+    return y, (jnp.zeros_like(y) if t_x is None else operator.matvec(t_x))
+
+
+class _ForwardOperator(eqx.Module):
+    """A form-factor operator whose product also has a forward-mode rule.
+
+    `formfactor.TiledFormFactors` defines only a reverse-mode rule
+    (custom_vjp), which forward mode cannot pass; G @ x is linear in x, so the
+    tangent of G @ x is G @ dx.
+    """
+
+    inner: TiledFormFactors
+
+    @property
+    def n(self) -> int:
+        return self.inner.n
+
+    @property
+    def dtype(self) -> jnp.dtype:
+        return self.inner.dtype
+
+    @property
+    def kind(self) -> str:
+        return self.inner.kind
+
+    def matvec(self, x: Float[Array, " n"]) -> Float[Array, " n"]:
+        return _forward_matvec(x, self.inner)
+
+    def rmatvec(self, y: Float[Array, " n"]) -> Float[Array, " n"]:
+        return self.inner.rmatvec(y)
+
+    def row_sums(self) -> Float[Array, " n"]:
+        return self.matvec(jnp.ones(self.n, self.dtype))
+
+
+#: an operator forward mode can differentiate through
+ForwardReady = FormFactors | _ForwardOperator
+
+
+def _forward_ready(operator: FormFactors) -> ForwardReady:
+    """The operator, wrapped where it has no forward-mode rule of its own."""
+    return _ForwardOperator(operator) if isinstance(operator, TiledFormFactors) else operator
+
+
 class _FitArgs(eqx.Module):
     """Everything the residual reads; a PyTree of arrays passed through `args`."""
 
-    arrays: Any  # pipeline.ModelArrays
-    operator: Any  # form-factor operator
+    arrays: ModelArrays
+    operator: ForwardReady
     base_rho: Float[Array, " M"]
     free_index: Int[Array, " F"]
     scale_map: Float[Array, "L P"]  # light l gets scale_map[l] @ c, or 1 where the row is zero
@@ -110,7 +142,8 @@ def _light_scale(scale_map: Float[Array, "L P"], c: Float[Array, " P"]) -> Float
     return scale_map @ c + (1.0 - scale_map.sum(axis=1))
 
 
-def _model(method, rho_free, c, args: _FitArgs):
+def _model(method: Method, rho_free: Float[Array, " F"], c: Float[Array, " P"], args: _FitArgs
+           ) -> tuple[Float[Array, " S"], InterreflectionSolution]:
     """(total at every sensor (S,), the interreflection solution) at rho_free and scales c."""
     rho = args.base_rho.at[args.free_index].set(rho_free)
     scale = _light_scale(args.scale_map, c)
@@ -119,18 +152,18 @@ def _model(method, rho_free, c, args: _FitArgs):
     return (direct_t + indirect_t)[: args.measured.shape[0]], sol
 
 
-def _weighted_residual(method, rho_free, c, args: _FitArgs):
+def _weighted_residual(method: Method, rho_free: Float[Array, " F"], c: Float[Array, " P"], args: _FitArgs) -> Float[Array, " S"]:
     values, _ = _model(method, rho_free, c, args)
     return args.weight * (values - args.measured)
 
 
-def _unbounded_residual(method, y, args: _FitArgs):
+def _unbounded_residual(method: Method, y: tuple[Float[Array, " F"], Float[Array, " P"]], args: _FitArgs) -> Float[Array, " S"]:
     z, u = y
     return _weighted_residual(method, jax.nn.sigmoid(z), jnp.exp(u), args)
 
 
 @eqx.filter_custom_jvp
-def _residual(y, args: _FitArgs, *, method):
+def _residual(y, args: _FitArgs, *, method: Method):
     """The solver's residual in unbounded variables (logit of rho, log of c).
 
     Its derivative rule builds the (m, p) Jacobian in forward mode, the p
@@ -140,13 +173,11 @@ def _residual(y, args: _FitArgs, *, method):
     of the scan (seconds per step instead of milliseconds).  The geometry in
     `args` is a constant of the fit and gets no tangent.
     """
-    _TRACES["residual"] += 1
     return _unbounded_residual(method, y, args)
 
 
 @_residual.def_jvp
-def _residual_jvp(primals, tangents, *, method):
-    _TRACES["residual"] += 1
+def _residual_jvp(primals, tangents, *, method: Method):
     y, args = primals
     t_y, _ = tangents
     r, (j_z, j_u) = _value_and_jacobian(partial(_unbounded_residual, method, args=args), y[0], y[1], pack=True)
@@ -169,153 +200,40 @@ def _value_and_jacobian(f, a, b, *, pack: bool = False):
     return value, (j_a, j_b)
 
 
+class _FitOutput(eqx.Module):
+    """What the compiled fit returns: the optimum, the model and J there, and how the solves ended."""
+
+    rho: Float[Array, " F"]
+    scale: Float[Array, " P"]
+    values: Float[Array, " S"]
+    jac: Float[Array, "S p"]
+    result: optx.RESULTS
+    steps: Int[Array, ""]
+    inter_result: RESULTS
+
+
 @eqx.filter_jit
-def _fit_kernel(y0, args: _FitArgs, solver, method, max_steps: int):
+@eqx.debug.assert_max_traces(max_traces=None)  # counted, not limited: the tests read the count
+def _fit_kernel(y0: tuple[Float[Array, " F"], Float[Array, " P"]], args: _FitArgs, solver: Solver, method: Method,
+                max_steps: int) -> _FitOutput:
     """The whole fit in one compiled function: the solve, then J and the model at the optimum."""
-    _TRACES["fit"] += 1
     sol = optx.least_squares(partial(_residual, method=method), solver, y0, args=args, max_steps=max_steps, throw=False)
     z, u = sol.value
     rho_free, c = jax.nn.sigmoid(z), jnp.exp(u)
     values, inter = _model(method, rho_free, c, args)
     _, (j_rho, j_c) = _value_and_jacobian(lambda r, s: _weighted_residual(method, r, s, args), rho_free, c)
-    return {
-        "rho": rho_free,
-        "scale": c,
-        "values": values,
-        "jac": jnp.concatenate([j_rho, j_c], axis=1),
-        "result": sol.result,
-        "steps": sol.stats["num_steps"],
-        "inter_result": inter.result,
-    }
-
-
-@eqx.filter_custom_jvp
-def _forward_matvec(x, operator):
-    return operator.matvec(x)
-
-
-@_forward_matvec.def_jvp
-def _forward_matvec_jvp(primals, tangents):
-    x, operator = primals
-    t_x, _ = tangents
-    y = operator.matvec(x)
-    return y, (jnp.zeros_like(y) if t_x is None else operator.matvec(t_x))
-
-
-class _ForwardOperator(eqx.Module):
-    """A form-factor operator whose product also has a forward-mode rule.
-
-    `formfactor.TiledFormFactors` defines only a reverse-mode rule
-    (custom_vjp), which forward mode cannot pass; G @ x is linear in x, so the
-    tangent of G @ x is G @ dx.
-    """
-
-    inner: Any
-
-    @property
-    def n(self) -> int:
-        return self.inner.n
-
-    @property
-    def dtype(self):
-        return self.inner.dtype
-
-    @property
-    def kind(self) -> str:
-        return self.inner.kind
-
-    def matvec(self, x):
-        return _forward_matvec(x, self.inner)
-
-    def rmatvec(self, y):
-        return self.inner.rmatvec(y)
-
-    def row_sums(self):
-        return self.matvec(jnp.ones(self.n, self.dtype))
-
-
-def _forward_ready(operator):
-    """The operator, wrapped where it has no forward-mode rule of its own."""
-    return _ForwardOperator(operator) if getattr(operator, "kind", "dense") == "tiled" else operator
-
-
-# ----------------------------------------------------------------------------- results
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class FitResult:
-    """What a fit found; the attributes `report.fit_summary` and `write_fit_json` read.
-
-    message:       how the solver ended ("converged in N steps" or the solver's reason)
-    reflectance:   material -> fitted reflectance (free materials, in the order asked)
-    start:         material -> starting value
-    std_error:     material, and 'scale <light>' for fitted light scales -> standard
-                   error (see the module docstring)
-    light_scale:   light name -> fitted scale (empty unless scales were fitted)
-    rms_residual:  lux, root mean square of model - measured over the readings
-    residuals:     sensor name -> model - measured, lux
-    warnings:      unseen materials, ill-conditioning, a non-converged solve, ...
-    seconds:       'prepare' (0 when handed a Prepared), 'fit' (compilation included
-                   on first use), 'total'
-    steps:         solver steps taken
-    converged:     the solver reported success
-    parameter_names, covariance: the p unknowns and their (p, p) covariance
-    jacobian:      (m, p) d(weighted residual)/d(parameter) at the optimum
-    measured, model: (m,) readings and model values at the optimum, lux
-    sensor_names:  (m,) the sensors with readings, in scene order
-    """
-
-    message: str
-    reflectance: dict[str, float]
-    start: dict[str, float]
-    std_error: dict[str, float]
-    light_scale: dict[str, float]
-    rms_residual: float
-    residuals: dict[str, float]
-    warnings: list[str]
-    seconds: dict[str, float]
-    steps: int
-    converged: bool
-    solver: str
-    parameter_names: tuple[str, ...]
-    covariance: Float[NDArray, "p p"]
-    jacobian: Float[NDArray, "m p"]
-    measured: Float[NDArray, " m"]
-    model: Float[NDArray, " m"]
-    sensor_names: tuple[str, ...]
-
-    def summary(self) -> dict:
-        """The JSON of `nishita-jax fit --json` (contract keys first)."""
-        return {
-            "reflectance": dict(self.reflectance),
-            "rms_residual": float(self.rms_residual),
-            "seconds": dict(self.seconds),
-            "std_error": dict(self.std_error),
-            "start": dict(self.start),
-            "light_scale": dict(self.light_scale),
-            "residuals": dict(self.residuals),
-            "warnings": list(self.warnings),
-            "steps": int(self.steps),
-            "converged": bool(self.converged),
-            "message": self.message,
-            "solver": self.solver,
-            "readings": int(len(self.measured)),
-            "correlation": _correlation(self.covariance).tolist(),
-            "parameters": list(self.parameter_names),
-        }
-
-
-def _correlation(cov: NDArray) -> NDArray:
-    d = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    ok = d > 0
-    outer = np.outer(np.where(ok, d, 1.0), np.where(ok, d, 1.0))
-    return np.where(np.outer(ok, ok), cov / outer, np.eye(len(d)))
+    return _FitOutput(rho=rho_free, scale=c, values=values, jac=jnp.concatenate([j_rho, j_c], axis=1), result=sol.result,
+                      steps=sol.stats["num_steps"], inter_result=inter.result)
 
 
 # ----------------------------------------------------------------------------- inputs
 
 
-def _readings(prepared: Prepared, measured) -> tuple[NDArray, NDArray, tuple[str, ...]]:
+#: the readings: a dict sensor name -> lux, or one value (or None) per sensor
+Readings = Mapping[str, float] | Sequence[float | None]
+
+
+def _readings(prepared: Prepared, measured: Readings | None) -> tuple[NDArray, NDArray, tuple[str, ...]]:
     """(sensor indices, readings, unique names) of the sensors that have a reading."""
     sensors = prepared.scene.sensors
     if measured is None:
@@ -342,7 +260,7 @@ def _readings(prepared: Prepared, measured) -> tuple[NDArray, NDArray, tuple[str
     return np.asarray(index, dtype=np.int64), m, names
 
 
-def _scale_map(n_lights: int, light_scale) -> tuple[NDArray, tuple[str, ...]]:
+def _scale_map(n_lights: int, light_scale: bool | str | None) -> tuple[NDArray, tuple[str, ...]]:
     if light_scale in (False, None):
         return np.zeros((n_lights, 0)), ()
     if light_scale is True or light_scale == "per-light":
@@ -352,12 +270,100 @@ def _scale_map(n_lights: int, light_scale) -> tuple[NDArray, tuple[str, ...]]:
     raise ArgumentError(f"light_scale must be True, False, 'per-light' or 'common', got {light_scale!r}")
 
 
-def _solver(name: str, rtol: float, atol: float):
+def _solver(name: str, rtol: float, atol: float) -> Solver:
     if name == "levenberg-marquardt":
         return optx.LevenbergMarquardt(rtol=rtol, atol=atol)
     if name == "gauss-newton":
         return optx.GaussNewton(rtol=rtol, atol=atol)
     raise ArgumentError(f"solver must be one of {', '.join(SOLVERS)}, got {name!r}")
+
+
+def _check_free(scene: Scene, free: tuple[str, ...]) -> None:
+    if not free:
+        raise SceneError("fit.free: no free material; list the materials whose reflectance is unknown")
+    unknown = [m for m in free if m not in scene.materials]
+    if unknown:
+        raise SceneError(f"fit.free: unknown material {', '.join(map(repr, unknown))} (known: {', '.join(sorted(scene.materials))})")
+    if len(set(free)) != len(free):
+        raise SceneError("fit.free: lists a material twice")
+
+
+def _prepared(prepared_or_scene: Prepared | Scene, free: Sequence[str] | None, start: Mapping[str, float] | None
+              ) -> tuple[Prepared, tuple[str, ...], dict[str, float], float]:
+    """(prepared scene, free materials, materials prepared at 0.5 instead of 0, seconds prepare took)."""
+    t0 = time.perf_counter()
+    if isinstance(prepared_or_scene, Scene):
+        scene = prepared_or_scene
+        free_names = tuple(scene.fit.free if free is None else free)
+        _check_free(scene, free_names)
+        # a material of reflectance 0 is not meshed (mesh.py): prepare with a start above 0
+        zero = {m: 0.5 for m in free_names if scene.materials.get(m, 0.0) <= 0.0 and (start or {}).get(m) is None}
+        prepared = prepare(scene.with_reflectances(zero) if zero else scene)
+        return prepared, free_names, zero, time.perf_counter() - t0
+    if isinstance(prepared_or_scene, Prepared):
+        free_names = tuple(prepared_or_scene.scene.fit.free if free is None else free)
+        _check_free(prepared_or_scene.scene, free_names)
+        return prepared_or_scene, free_names, {}, 0.0
+    raise ArgumentError(f"fit needs a Scene or a pipeline.Prepared, got {type(prepared_or_scene).__name__}")
+
+
+def _check_options(weights: str, max_steps: int) -> None:
+    if weights not in ("absolute", "relative"):
+        raise ArgumentError(f"weights must be 'absolute' or 'relative', got {weights!r}")
+    if not isinstance(max_steps, int) or max_steps < 1:
+        raise ArgumentError(f"max_steps must be a positive integer, got {max_steps!r}")
+
+
+def _check_readings(readings: NDArray, names: tuple[str, ...], weights: str) -> None:
+    if len(readings) < len(names):
+        raise SceneError(
+            f"sensor[*].measured: {len(readings)} sensor readings for {len(names)} unknowns "
+            f"({', '.join(names)}); give at least as many readings as unknowns"
+        )
+    if weights == "relative" and np.any(readings <= 0):
+        raise SceneError("sensor[*].measured: relative weights need every reading above 0 lux")
+
+
+def _starts(prepared: Prepared, free_names: tuple[str, ...], start: Mapping[str, float] | None, zero: dict[str, float]
+            ) -> tuple[dict[str, float], list[str]]:
+    """(start value per free material, warnings about materials that cannot be fitted)."""
+    scene = prepared.scene
+    starts = {m: float((start or {}).get(m, scene.materials[m])) for m in free_names}
+    for m, v in starts.items():
+        if not (math.isfinite(v) and 0.0 <= v < 1.0):
+            raise ArgumentError(f"start: reflectance of {m!r} must be in [0, 1), got {v!r}")
+    warnings: list[str] = [f"{m}: start 0 is not meshed; prepared and started at 0.5" for m in zero]
+    starts.update(zero)
+    missing = [m for m in free_names if m not in prepared.material_names]
+    if missing:
+        raise SceneError(f"fit.free: {', '.join(missing)} not among the prepared materials ({', '.join(prepared.material_names)})")
+    carried = np.unique(np.asarray(prepared.mesh.material))
+    for m in free_names:
+        if prepared.material_names.index(m) not in carried:
+            warnings.append(f"{m}: no mesh point carries it (a face of reflectance 0 is not meshed, and a material "
+                            "may be on no surface); prepare the scene with a start above 0 to fit it")
+    return starts, warnings
+
+
+def _fit_args(prepared: Prepared, free_names: tuple[str, ...], scale_map: NDArray, sensor_index: NDArray, readings: NDArray,
+              row_weight: NDArray) -> _FitArgs:
+    dtype = prepared.arrays.direct_targets.dtype
+    n_sensors = prepared.targets.n_sensors
+    all_readings = np.zeros(n_sensors)
+    all_readings[sensor_index] = readings
+    all_weights = np.zeros(n_sensors)
+    all_weights[sensor_index] = row_weight
+    return _FitArgs(
+        arrays=prepared.arrays,
+        operator=_forward_ready(prepared.operator),
+        base_rho=jnp.asarray(prepared.reflectance_vector(), dtype),
+        free_index=jnp.asarray([prepared.material_names.index(m) for m in free_names], jnp.int32),
+        scale_map=jnp.asarray(scale_map, dtype),
+        # every sensor is a row, weight 0 where there is no reading: another set of
+        # readings on the same scene keeps the shapes and reuses the compiled fit
+        measured=jnp.asarray(all_readings, dtype),
+        weight=jnp.asarray(all_weights, dtype),
+    )
 
 
 # ----------------------------------------------------------------------------- fit
@@ -372,10 +378,10 @@ def fit(
     rtol: float = 1e-8,
     atol: float = 1e-8,
     max_steps: int = 256,
-    measured: Mapping[str, float] | Sequence[float | None] | None = None,
+    measured: Readings | None = None,
     start: Mapping[str, float] | None = None,
-    weights: str = "absolute",
-    method=None,
+    weights: Literal["absolute", "relative"] = "absolute",
+    method: Method | None = None,
 ) -> FitResult:
     """Fit the free materials' reflectances (and optionally light scales) to meter readings.
 
@@ -398,204 +404,71 @@ def fit(
     Raises `SceneError` naming ``fit.free`` when nothing is free or a name is
     unknown, and ``sensor[*].measured`` when there are fewer readings than unknowns.
     """
-    t_start = time.perf_counter()
-    if isinstance(prepared_or_scene, Scene):
-        scene = prepared_or_scene
-        free_names = tuple(scene.fit.free if free is None else free)
-        _check_free(scene, free_names)
-        # a material of reflectance 0 is not meshed (mesh.py): prepare with a start above 0
-        zero = {m: 0.5 for m in free_names if scene.materials.get(m, 0.0) <= 0.0 and (start or {}).get(m) is None}
-        prepared = prepare(scene.with_reflectances(zero) if zero else scene)
-        prep_seconds = time.perf_counter() - t_start
-    elif isinstance(prepared_or_scene, Prepared):
-        prepared = prepared_or_scene
-        scene = prepared.scene
-        free_names = tuple(scene.fit.free if free is None else free)
-        _check_free(scene, free_names)
-        zero = {}
-        prep_seconds = 0.0
-    else:
-        raise ArgumentError(f"fit needs a Scene or a pipeline.Prepared, got {type(prepared_or_scene).__name__}")
+    prepared, free_names, zero, prep_seconds = _prepared(prepared_or_scene, free, start)
+    scene = prepared.scene
     t_fit = time.perf_counter()
     light_scale = scene.fit.light_scale if light_scale is None else light_scale
-    if weights not in ("absolute", "relative"):
-        raise ArgumentError(f"weights must be 'absolute' or 'relative', got {weights!r}")
-    if not isinstance(max_steps, int) or max_steps < 1:
-        raise ArgumentError(f"max_steps must be a positive integer, got {max_steps!r}")
+    _check_options(weights, max_steps)
     solver_obj = _solver(solver, float(rtol), float(atol))
     method = method_for(scene) if method is None else method
-
     sensor_index, readings, sensor_names = _readings(prepared, measured)
     scale_map, scale_names = _scale_map(len(scene.lights), light_scale)
     names = tuple(free_names) + tuple(f"scale {n}" for n in scale_names)
-    if len(readings) < len(names):
-        raise SceneError(
-            f"sensor[*].measured: {len(readings)} sensor readings for {len(names)} unknowns "
-            f"({', '.join(names)}); give at least as many readings as unknowns"
-        )
-    if weights == "relative" and np.any(readings <= 0):
-        raise SceneError("sensor[*].measured: relative weights need every reading above 0 lux")
-
-    starts = {m: float((start or {}).get(m, scene.materials[m])) for m in free_names}
-    for m, v in starts.items():
-        if not (math.isfinite(v) and 0.0 <= v < 1.0):
-            raise ArgumentError(f"start: reflectance of {m!r} must be in [0, 1), got {v!r}")
-    warnings: list[str] = [f"{m}: start 0 is not meshed; prepared and started at 0.5" for m in zero]
-    starts.update(zero)
-
-    mat_index = {m: k for k, m in enumerate(prepared.material_names)}
-    missing = [m for m in free_names if m not in mat_index]
-    if missing:
-        raise SceneError(f"fit.free: {', '.join(missing)} not among the prepared materials ({', '.join(prepared.material_names)})")
-    carried = np.unique(np.asarray(prepared.mesh.material))
-    for m in free_names:
-        if mat_index[m] not in carried:
-            warnings.append(f"{m}: no mesh point carries it (a face of reflectance 0 is not meshed, and a material "
-                            "may be on no surface); prepare the scene with a start above 0 to fit it")
-    dtype = prepared.arrays.direct_targets.dtype
-    base = prepared.reflectance_vector()
-    n_sensors = prepared.targets.n_sensors
+    _check_readings(readings, names, weights)
+    starts, warnings = _starts(prepared, free_names, start, zero)
     row_weight = 1.0 / readings if weights == "relative" else np.ones_like(readings)
-    all_readings = np.zeros(n_sensors)
-    all_readings[sensor_index] = readings
-    all_weights = np.zeros(n_sensors)
-    all_weights[sensor_index] = row_weight
-    args = _FitArgs(
-        arrays=prepared.arrays,
-        operator=_forward_ready(prepared.operator),
-        base_rho=jnp.asarray(base, dtype),
-        free_index=jnp.asarray([mat_index[m] for m in free_names], jnp.int32),
-        scale_map=jnp.asarray(scale_map, dtype),
-        # every sensor is a row, weight 0 where there is no reading: another set of
-        # readings on the same scene keeps the shapes and reuses the compiled fit
-        measured=jnp.asarray(all_readings, dtype),
-        weight=jnp.asarray(all_weights, dtype),
-    )
-    rho0 = np.clip(np.array([starts[m] for m in free_names]), _EDGE, 1.0 - _EDGE)
+    args = _fit_args(prepared, free_names, scale_map, sensor_index, readings, row_weight)
+    dtype = prepared.arrays.direct_targets.dtype
+    rho0 = np.clip(np.array([starts[m] for m in free_names]), TOL.fit_edge, 1.0 - TOL.fit_edge)
     y0 = (jnp.asarray(np.log(rho0) - np.log1p(-rho0), dtype), jnp.zeros(scale_map.shape[1], dtype))
-
     out = _fit_kernel(y0, args, solver_obj, method, int(max_steps))
-    rho_fit = np.asarray(out["rho"], np.float64)
-    c_fit = np.asarray(out["scale"], np.float64)
-    values = np.asarray(out["values"], np.float64)[sensor_index]
-    J = np.asarray(out["jac"], np.float64)[sensor_index]
-    steps = int(np.asarray(out["steps"]))
-    converged = bool(np.asarray(out["result"] == optx.RESULTS.successful))
+    values = np.asarray(out.values, np.float64)[sensor_index]
+    J = np.asarray(out.jac, np.float64)[sensor_index]
+    rho_fit, c_fit = np.asarray(out.rho, np.float64), np.asarray(out.scale, np.float64)
+    message, converged, more = _solver_messages(out, solver)
+    warnings.extend(more)
+    if not (np.all(np.isfinite(values)) and np.all(np.isfinite(J)) and np.all(np.isfinite(rho_fit)) and np.all(np.isfinite(c_fit))):
+        raise InternalError("the fit produced non-finite values; this is a bug, please report it")
+    resid = values - readings
+    cov, std, more = parameter_uncertainty(J, row_weight * resid, names, np.concatenate([rho_fit, c_fit]), len(free_names),
+                                           row_weight * readings)
+    warnings.extend(more)
+    fit_seconds = time.perf_counter() - t_fit
+    scale_out = _fitted_scales(prepared.light_names, scale_names, c_fit, std)
+    return FitResult(
+        message=message, reflectance={m: float(r) for m, r in zip(free_names, rho_fit)},
+        start={m: float(starts[m]) for m in free_names}, std_error=std, light_scale=scale_out,
+        rms_residual=float(np.sqrt(np.mean(resid**2))), residuals={n: float(r) for n, r in zip(sensor_names, resid)},
+        warnings=warnings, seconds={"prepare": prep_seconds, "fit": fit_seconds, "total": prep_seconds + fit_seconds},
+        steps=int(np.asarray(out.steps)), converged=converged, solver=solver, parameter_names=names, covariance=cov, jacobian=J,
+        measured=readings, model=values, sensor_names=sensor_names,
+    )
+
+
+def _solver_messages(out: _FitOutput, solver: str) -> tuple[str, bool, list[str]]:
+    """(how the solver ended, whether it converged, warnings: not converged, the interreflection's result)."""
+    steps = int(np.asarray(out.steps))
+    converged = bool(np.asarray(out.result == optx.RESULTS.successful))
+    warnings = []
     if converged:
         message = f"converged in {steps} steps ({solver})"
     else:
-        message = f"not converged after {steps} steps ({solver}): {optx.RESULTS[out['result']]}"
+        message = f"not converged after {steps} steps ({solver}): {optx.RESULTS[out.result]}"
         warnings.append(message)
-    inter = _interreflection_message(out["inter_result"])
-    if inter:
-        warnings.append(f"interreflection at the optimum: {inter}")
-    if not (np.all(np.isfinite(values)) and np.all(np.isfinite(J)) and np.all(np.isfinite(rho_fit)) and np.all(np.isfinite(c_fit))):
-        raise InternalError("the fit produced non-finite values; this is a bug, please report it")
+    inter = out.inter_result
+    if not bool(np.asarray(inter == RESULTS.successful)):
+        warnings.append(f"interreflection at the optimum: {result_name(inter)}: {RESULTS[inter]}")
+    return message, converged, warnings
 
-    resid = values - readings
-    weighted = row_weight * resid
-    values_p = np.concatenate([rho_fit, c_fit])
-    cov, std, more = _uncertainty(J, weighted, names, values_p, len(free_names), row_weight * readings)
-    warnings.extend(more)
-    fit_seconds = time.perf_counter() - t_fit
-    light_names = prepared.light_names
-    scale_out: dict[str, float] = {}
+
+def _fitted_scales(light_names: tuple[str, ...], scale_names: tuple[str, ...], c_fit: NDArray, std: dict[str, float]
+                   ) -> dict[str, float]:
+    """light name -> fitted scale; a common scale is given to every light (and its error too, in `std`)."""
     if scale_names == ("all lights",):
-        scale_out = {n: float(c_fit[0]) for n in light_names}
         shared = std.pop("scale all lights")
         std.update({f"scale {n}": shared for n in light_names})
-    else:
-        scale_out = {light_names[k]: float(c_fit[k]) for k in range(len(scale_names))}
-    return FitResult(
-        message=message,
-        reflectance={m: float(r) for m, r in zip(free_names, rho_fit)},
-        start={m: float(starts[m]) for m in free_names},
-        std_error=std,
-        light_scale=scale_out,
-        rms_residual=float(np.sqrt(np.mean(resid**2))),
-        residuals={n: float(r) for n, r in zip(sensor_names, resid)},
-        warnings=warnings,
-        seconds={"prepare": prep_seconds, "fit": fit_seconds, "total": prep_seconds + fit_seconds},
-        steps=steps,
-        converged=converged,
-        solver=solver,
-        parameter_names=names,
-        covariance=cov,
-        jacobian=J,
-        measured=readings,
-        model=values,
-        sensor_names=sensor_names,
-    )
-
-
-def _check_free(scene: Scene, free: tuple[str, ...]) -> None:
-    if not free:
-        raise SceneError("fit.free: no free material; list the materials whose reflectance is unknown")
-    unknown = [m for m in free if m not in scene.materials]
-    if unknown:
-        raise SceneError(f"fit.free: unknown material {', '.join(map(repr, unknown))} (known: {', '.join(sorted(scene.materials))})")
-    if len(set(free)) != len(free):
-        raise SceneError("fit.free: lists a material twice")
-
-
-def _interreflection_message(result) -> str:
-    from .solve import RESULTS, result_name
-
-    if bool(np.asarray(result == RESULTS.successful)):
-        return ""
-    return f"{result_name(result)}: {RESULTS[result]}"
-
-
-def _uncertainty(J: NDArray, weighted_resid: NDArray, names: tuple[str, ...], values: NDArray, n_rho: int,
-                 weighted_readings: NDArray) -> tuple[NDArray, dict[str, float], list[str]]:
-    """cov = s^2 (J^T J)^-1 on the identifiable parameters; capped standard errors; warnings."""
-    m, p = J.shape
-    warnings: list[str] = []
-    cap = np.array([PRIOR_STD] * n_rho + list(values[n_rho:]))
-    col = np.linalg.norm(J, axis=0)
-    ref = np.linalg.norm(weighted_readings) if len(weighted_readings) else 1.0
-    # a reflectance spans [0, 1]; a scale about its value
-    span = np.array([1.0] * n_rho + list(values[n_rho:]))
-    seen = col * span > _UNSEEN_REL * max(ref, 1e-300)
-    for k in np.flatnonzero(~seen):
-        what = "no sensor sees it (directly or by interreflection)"
-        warnings.append(f"{names[k]}: {what}; its value is not determined and stays at the start")
-    dof = m - p
-    rss = float(weighted_resid @ weighted_resid)
-    s2 = rss / dof if dof > 0 else 0.0
-    if dof <= 0:
-        warnings.append(
-            f"as many readings as unknowns ({m}): no residual is left to estimate the noise; "
-            "standard errors are not determined"
-        )
-    cov = np.zeros((p, p))
-    undetermined = ~seen | (dof <= 0)
-    idx = np.flatnonzero(seen)
-    if len(idx):
-        Js = J[:, idx] / col[idx]
-        _, sv, vt = np.linalg.svd(Js, full_matrices=False)
-        cond = sv[0] / sv[-1] if sv[-1] > 0 else np.inf
-        if cond > _ILL_COND:
-            weak = vt[-1]
-            involved = [names[idx[k]] for k in np.flatnonzero(np.abs(weak) > 0.2)]
-            kind = "singular" if cond > _SINGULAR_COND else "ill-conditioned"
-            verb = "cannot separate" if kind == "singular" else "barely separate"
-            warnings.append(
-                f"J^T J is {kind} (condition number of the scaled Jacobian {cond:.3g}): the readings {verb} "
-                f"{', '.join(involved)}; their standard errors are large or not determined"
-            )
-        good = sv > sv[0] / _SINGULAR_COND
-        inv = (vt[good].T / sv[good] ** 2) @ vt[good]
-        sub = s2 * inv / np.outer(col[idx], col[idx])
-        cov[np.ix_(idx, idx)] = sub
-        null = vt[~good]
-        if len(null):
-            undetermined[idx[np.any(np.abs(null) > 1e-3, axis=0)]] = True
-    std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    # a reflectance's error is never worse than knowing only that it lies in [0, 1]
-    std = np.where(np.arange(p) < n_rho, np.minimum(std, cap), std)
-    std = np.where(undetermined | ~np.isfinite(std), cap, std)
-    return cov, {n: float(s) for n, s in zip(names, std)}, warnings
+        return {n: float(c_fit[0]) for n in light_names}
+    return {light_names[k]: float(c_fit[k]) for k in range(len(scale_names))}
 
 
 def fit_scene(scene: Scene) -> FitResult:
@@ -623,14 +496,16 @@ class SensorJacobian:
     light_scale: Float[NDArray, "S L"]
 
 
-def _sensor_values(method, rho, scale, arrays, operator, n_sensors: int):
+def _sensor_values(method: Method, rho: Float[Array, " M"], scale: Float[Array, " L"], arrays: ModelArrays, operator: ForwardReady,
+                   n_sensors: int) -> Float[Array, " S"]:
     _, _, d, i, _ = illuminance_model(arrays, operator, rho, scale, method)
     return (d + i)[:n_sensors]
 
 
 @eqx.filter_jit
-def _jacobian_kernel(rho, scale, arrays, operator, method, n_sensors: int, mode: str):
-    _TRACES["jacobian"] += 1
+@eqx.debug.assert_max_traces(max_traces=None)  # counted, not limited: the tests read the count
+def _jacobian_kernel(rho: Float[Array, " M"], scale: Float[Array, " L"], arrays: ModelArrays, operator: ForwardReady,
+                     method: Method, n_sensors: int, mode: str) -> tuple[Float[Array, " S"], Float[Array, "S M"], Float[Array, "S L"]]:
     f = partial(_sensor_values, method)
     if mode == "fwd":
         v, (j_rho, j_scale) = _value_and_jacobian(lambda r, s: f(r, s, arrays, operator, n_sensors), rho, scale)
@@ -644,8 +519,8 @@ def sensor_jacobian(
     reflectance: Mapping[str, float] | None = None,
     light_scale: Sequence[float] | None = None,
     *,
-    method=None,
-    mode: str = "fwd",
+    method: Method | None = None,
+    mode: Literal["fwd", "rev"] = "fwd",
 ) -> SensorJacobian:
     """dE/drho and dE/dscale at every sensor, by autodiff through the interreflection.
 

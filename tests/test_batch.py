@@ -1,5 +1,6 @@
 """nishita_jax.batch: B solves of one prepared room at once must equal B single solves."""
 
+import equinox as eqx
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -65,12 +66,12 @@ def test_a_list_of_dicts_is_the_same_as_the_matrix(prepared):
 def test_one_compilation_per_batch_size(prepared):
     rho, scale = _random_batch(prepared, 3, 2)
     B.solve_batch(prepared, rho, scale, method=Series(bounces=2))
-    before = B._TRACES["batch"]
+    before = eqx.debug.get_num_traces(B._batched)
     B.solve_batch(prepared, rho[::-1].copy(), scale, method=Series(bounces=2))
-    assert B._TRACES["batch"] == before
+    assert eqx.debug.get_num_traces(B._batched) == before
     rho4, scale4 = _random_batch(prepared, 4, 3)
     B.solve_batch(prepared, rho4, scale4, method=Series(bounces=2))
-    assert B._TRACES["batch"] == before + 1
+    assert eqx.debug.get_num_traces(B._batched) == before + 1
 
 
 @settings(max_examples=10, deadline=None)
