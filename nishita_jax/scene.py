@@ -236,6 +236,9 @@ class Scene:
     fit: FitSettings = FitSettings()
     name: str = ""
     source_path: str | None = None
+    #: absolute paths of the files the scene was read from (the scene file,
+    #: its IES and mesh files): what no command may write over
+    inputs: tuple[str, ...] = ()
 
     @property
     def surfaces(self) -> tuple[Surface, ...]:

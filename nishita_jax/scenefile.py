@@ -274,7 +274,21 @@ def scene_from_dict(data: Mapping, *, base_dir: str = ".", source: str = "<scene
         fit=fit,
         name=name,
         source_path=None if source.startswith("<") else source,
+        inputs=_inputs(data, base_dir, source),
     )
+
+
+def _input_path(base_dir: str, rel: str) -> str:
+    """Where a file the scene names (an IES or mesh file) is: relative to the scene's folder."""
+    return os.path.join(base_dir, rel)
+
+
+def _inputs(data: Mapping, base_dir: str, source: str) -> tuple[str, ...]:
+    """Absolute paths of the scene file and of the IES and mesh files it names (already read and checked)."""
+    named = [raw["ies"] for raw in _array_of_tables(data, "light") if "ies" in raw]
+    named += [raw["mesh"] for raw in _array_of_tables(data, "solid") if "mesh" in raw]
+    own = [] if source.startswith("<") else [source]
+    return tuple(dict.fromkeys(os.path.abspath(p) for p in own + [_input_path(base_dir, rel) for rel in named]))
 
 
 def _read_materials(raw: Any) -> dict[str, float]:
@@ -326,7 +340,7 @@ def _read_mesh_file(t: _Table, base_dir: str) -> ConvexPolyhedron:
     import trimesh
 
     rel = t.string("mesh")
-    path = os.path.join(base_dir, rel)
+    path = _input_path(base_dir, rel)
     if not os.path.isfile(path):
         raise t.err("mesh", f"no such file: {path}")
     try:
@@ -422,7 +436,7 @@ def _read_light(t: _Table, base_dir: str):
             if t.has("intensity"):
                 raise t.err("intensity", "give either intensity or ies, not both")
             rel = t.string("ies")
-            path = os.path.join(base_dir, rel)
+            path = _input_path(base_dir, rel)
             if not os.path.isfile(path):
                 raise t.err("ies", f"no such file: {path}")
             from .ies import IESError, load_ies

@@ -11,6 +11,7 @@ autodiff with them.
 import dataclasses
 import json
 
+import equinox as eqx
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -21,6 +22,7 @@ from nishita_jax.errors import ArgumentError
 from nishita_jax import fit as F
 from nishita_jax import pipeline
 from nishita_jax.cli import main
+from nishita_jax.examples import builders, example_path
 from nishita_jax.report import fit_summary, write_fit_json
 from nishita_jax.scene import SceneError
 from nishita_jax.scenefile import loads_scene
@@ -222,17 +224,30 @@ def test_bad_readings_are_refused(prepared, clean):
 # ----------------------------------------------------------------------------- compilation
 
 
+def _fit_traces() -> tuple[int, int]:
+    """(traces of the compiled fit, of the compiled sensor Jacobian), counted by equinox."""
+    return eqx.debug.get_num_traces(F._fit_kernel), eqx.debug.get_num_traces(F._jacobian_kernel)
+
+
 def test_a_fit_compiles_once_and_a_second_fit_not_at_all(prepared, clean):
-    before = dict(F._TRACES)
+    before = _fit_traces()
     noisy = clean * 1.01
     F.fit(prepared, free=FREE, measured=noisy, solver="gauss-newton")
-    first = dict(F._TRACES)
-    assert first["fit"] - before.get("fit", 0) <= 1
+    first = _fit_traces()
+    assert first[0] - before[0] <= 1
     # other readings (some missing), another start, another weighting: the same compiled fit
     readings = list(clean)
     readings[4] = None
     F.fit(prepared, free=FREE, measured=readings, start={"wall": 0.3}, solver="gauss-newton", weights="relative")
-    assert dict(F._TRACES) == first
+    assert _fit_traces() == first
+
+
+def test_the_sensor_jacobian_compiles_once(prepared):
+    method = Series(bounces=3)
+    F.sensor_jacobian(prepared, method=method)
+    first = _fit_traces()
+    F.sensor_jacobian(prepared, {"wall": 0.4}, [0.5, 2.0], method=method)
+    assert _fit_traces() == first
 
 
 def test_the_residual_closes_over_no_array():
@@ -345,29 +360,40 @@ def test_command_line_fit_without_free_materials_exits_2(tmp_path, capsys):
     assert not out.exists()
 
 
-def test_the_shipped_survey_is_what_make_survey_describes():
+def test_the_shipped_survey_is_what_the_survey_builder_describes():
     """40 readings, five free materials started away from the truth stated in the file."""
-    import importlib.util
-    import os
     import re
 
-    from nishita_jax.cli import example_path
     from nishita_jax.scenefile import load_scene
 
     path = example_path("computer-room-survey")
     scene = load_scene(path)
-    here = os.path.dirname(os.path.abspath(__file__))
-    spec = importlib.util.spec_from_file_location("make_survey", os.path.join(here, "..", "benchmarks", "make_survey.py"))
-    make = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(make)
     assert sum(s.measured is not None for s in scene.sensors) == len(scene.sensors) == 40
-    assert scene.fit.free == tuple(make.TRUTH)
+    assert scene.fit.free == tuple(builders.SURVEY_TRUTH)
     with open(path) as fh:
         text = fh.read()
     stated = dict(re.findall(r"(\w+) = ([0-9.]+)[,.]", text.split("[materials]")[0].split("reflectances")[1]))
-    assert {k: float(v) for k, v in stated.items()} == make.TRUTH
-    for m in make.TRUTH:
-        assert scene.materials[m] == make.GUESS[m] and abs(make.GUESS[m] - make.TRUTH[m]) >= 0.08
+    assert {k: float(v) for k, v in stated.items()} == builders.SURVEY_TRUTH
+    for m in builders.SURVEY_TRUTH:
+        assert scene.materials[m] == builders.SURVEY_GUESS[m] and abs(builders.SURVEY_GUESS[m] - builders.SURVEY_TRUTH[m]) >= 0.08
+
+
+def test_the_survey_builder_writes_the_shipped_file_but_its_readings():
+    """The builder's text is the shipped file's line for line, but for the header's script name and the
+    readings: those were made by the mesh of commit 4017f68 and are kept (see builders.py)."""
+    from nishita_jax.scenefile import loads_scene
+
+    with open(example_path("computer-room-survey")) as fh:
+        shipped = fh.read().splitlines()
+    made = builders.make_survey().splitlines()
+    assert len(made) == len(shipped)
+    differ = [(a, b) for a, b in zip(made, shipped) if a != b]
+    assert all(a.startswith("measured = ") or "builders.py" in a for a, b in differ)
+    new = loads_scene("\n".join(made))
+    old = loads_scene("\n".join(shipped))
+    got = np.array([s.measured for s in new.sensors])
+    want = np.array([s.measured for s in old.sensors])
+    assert np.max(np.abs(got / want - 1.0)) < 0.1
 
 
 def test_a_tiled_operator_fits_like_the_dense_one(prepared, clean):

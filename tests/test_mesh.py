@@ -266,7 +266,7 @@ def test_window_gives_each_material_exactly_its_own_area():
 def test_the_shipped_window_has_its_own_area_at_every_width(width):
     """Regression (bench W2): at 0.1 m the grid's node lines fall on the computer room's window
     edges, and the 3 x 1.2 m glass counted as 4.03 m^2 (a floor point 1 m away read 3 % low)."""
-    from nishita_jax.cli import example_path
+    from nishita_jax.examples import example_path
     from nishita_jax.scenefile import load_scene
 
     mesh = build_mesh(load_scene(example_path("computer-room")), width=width)

@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 
-from nishita_jax.cli import example_names, example_path
+from nishita_jax.examples import example_names, example_path
 from nishita_jax.scene import SceneError
 from nishita_jax.scenefile import load_scene, loads_scene, scene_from_dict, scene_to_dict
 

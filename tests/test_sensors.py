@@ -110,11 +110,11 @@ def test_a_sensor_at_the_foot_of_a_solid_gathers(monkeypatch):
 
 
 def test_off_edges_moves_into_the_room_and_out_of_solids_only_on_their_faces():
-    from nishita_jax import bench
+    from nishita_jax.examples.builders import closed_room_scene
     from nishita_jax.sensors import off_edges
 
     desk = [{"name": "desk", "min": [1.0, 1.0, 0.0], "max": [2.0, 1.8, 0.72], "material": "uniform"}]
-    scene = bench.closed_room_scene(solid=desk)
+    scene = closed_room_scene(solid=desk)
     pts = np.array([[0.0, 0.0, 0.0], [1.5, 1.0, 0.0], [1.0, 1.4, 0.72], [2.0, 2.0, 1.0]])
     nrm = np.array([[1.0, 0, 0], [0, 0, 1.0], [-1.0, 0, 0], [0, 0, 1.0]])
     moved = off_edges(scene.surfaces, pts, nrm, length_scale=scene.length_scale)
