@@ -1,24 +1,23 @@
 """nishita-jax: exact direct illuminance with soft shadows plus diffuse
 interreflection in rooms of convex polyhedra, after Nishita & Nakamae (1985).
 
-float64 is switched on for JAX when this package is imported (the accuracy
-targets of the interreflection are set in float64; see the README), unless the
-environment sets ``NISHITA_JAX_X64=0`` before the import.
+Importing the package leaves JAX's configuration as it is: JAX computes in
+float32 unless float64 is switched on, and the accuracy targets here are set
+in float64, so call `enable_float64` first (the command line does; see
+`nishita_jax.precision` and the README's "Precision").
 """
 
-import os as _os
+import importlib as _importlib
 
-import jax as _jax
-
-if _os.environ.get("NISHITA_JAX_X64", "1") != "0":
-    _jax.config.update("jax_enable_x64", True)
-
+from .batch import BatchResult, solve_batch
+from .examples import example_names, example_path, load_example
 from .errors import ArgumentError, GeometryError, IESError, InputError, InternalError, NishitaError, SceneError, UsageError
 from .formfactor import DenseFormFactors, TiledFormFactors, gather_matrix, make_operator, mesh_positions
 from .geometry import ConvexPolyhedron, box_polyhedron, hull_polyhedron
 from .ies import Photometry, load_ies, parse_ies
 from .mesh import FaceGrid, Mesh, build_mesh, default_width, interpolation_weights
 from .pipeline import Prepared, Result, evaluate, illuminance_model, prepare, render_scene, solve_scene
+from .precision import enable_float64
 from .warmstart import ReflectanceBasis, reflectance_basis
 from .scene import (
     AreaLight,
@@ -40,20 +39,19 @@ from .scenefile import load_scene, loads_scene, scene_from_dict, scene_to_dict
 from .shadows import DirectResult, direct_illuminance
 from .sensors import Targets, scene_targets
 from .solve import RESULTS, InterreflectionSolution, LinearSolve, Series, result_name, solve_interreflection
+from .uncertainty import FitResult
 from .visibility import Occluders, PackedVisibility, visibility_matrix
 
 __version__ = "0.1.0"
 
-# Fitting and batches pull in optimistix; a cold `nishita-jax solve` should not
-# pay for them, so they are imported on first use.
-_LAZY = {"BatchResult": "batch", "solve_batch": "batch", "FitResult": "fit", "fit_scene": "fit", "sensor_jacobian": "fit"}
+# Fitting pulls in optimistix (slow to import); a cold `nishita-jax solve`
+# should not pay for it, so `fit` is imported on first use.
+_LAZY = {"fit_scene": "fit", "sensor_jacobian": "fit"}
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> object:
     if name in _LAZY:
-        import importlib
-
-        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        value = getattr(_importlib.import_module(f".{_LAZY[name]}", __name__), name)
         globals()[name] = value
         return value
     raise AttributeError(f"module 'nishita_jax' has no attribute '{name}'")
@@ -91,6 +89,10 @@ __all__ = [
     "Camera",
     "ConvexPolyhedron",
     "DirectResult",
+    "enable_float64",
+    "example_names",
+    "example_path",
+    "load_example",
     "FaceGrid",
     "FitSettings",
     "GeometryError",

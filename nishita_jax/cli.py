@@ -1,63 +1,45 @@
-"""The command line: ``nishita-jax check|solve|render|fit SCENE``.
+"""The command line: ``nishita-jax check|solve|render|fit|export|bench``.
 
 Every command validates the whole scene first; a refused scene (or any other
 bad input) prints one line ``nishita-jax: error: <what>`` on stderr, exits
-with status 2 and writes no file.  Output files are written to a temporary
-name beside the target and renamed into place once complete, so a failure
-never leaves a half-written or truncated file behind.
+with status 2 and writes no file.  Output paths are checked before anything
+is computed, and all outputs of a command are written together at the end,
+each through a temporary file renamed into place (`nishita_jax.outputs`): an
+output never replaces one of the command's inputs, and a failing or
+interrupted run leaves the old files as they were.
+
+The command line computes in float64 (`precision.enable_float64`): its
+accuracy targets are set there.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import sys
-import tempfile
 import time
 import traceback
-from importlib import resources
-from typing import Iterator, Sequence
+from typing import IO, Callable, Sequence
 
-from . import __version__
+import jax
+
+from . import __version__, bench
 from .errors import InputError, UsageError
+from .examples import example_names, example_path
+from .export import export_mitsuba, export_radiance
+from .mesh import build_mesh
+from .outputs import Outputs
+from .pictures import check_image_path, write_image
+from .pipeline import render_scene, solve_scene
+from .precision import enable_float64
+from .report import describe_scene, fit_summary, solve_summary, write_fit_json, write_solve_csv, write_solve_json
+from .scene import Scene
+from .scenefile import load_scene
 
-__all__ = ["main", "example_path", "example_names"]
-
-
-def example_names() -> list[str]:
-    folder = resources.files("nishita_jax") / "examples"
-    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
-
-
-def example_path(name: str) -> str:
-    folder = resources.files("nishita_jax") / "examples"
-    path = folder / f"{name}.toml"
-    if not path.is_file():
-        raise UsageError(f"--example: no shipped scene '{name}' (available: {', '.join(example_names())})")
-    return str(path)
+__all__ = ["main"]
 
 
-@contextlib.contextmanager
-def atomic_output(path: str, mode: str = "w") -> Iterator:
-    """Yield a file open on a temporary name in the target's folder; rename into place on success."""
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise UsageError(f"{path}: the folder {folder} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=os.path.basename(path), dir=folder)
-    try:
-        with os.fdopen(fd, mode, newline="" if "b" not in mode else None) as fh:
-            yield fh
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
-def _load(args) -> "object":
-    from .scenefile import load_scene
-
+def _load(args: argparse.Namespace) -> Scene:
     if args.example is not None:
         if args.scene is not None:
             raise UsageError("give either a scene file or --example NAME, not both")
@@ -67,96 +49,105 @@ def _load(args) -> "object":
     return load_scene(args.scene)
 
 
-def _check_out_paths(paths: Sequence[tuple[str, str | None]]) -> None:
-    """Refuse bad output paths before any work is done."""
-    for flag, path in paths:
-        if path is None:
-            continue
-        folder = os.path.dirname(os.path.abspath(path))
-        if not os.path.isdir(folder):
-            raise UsageError(f"{flag} {path}: the folder {folder} does not exist")
-        if os.path.isdir(path):
-            raise UsageError(f"{flag} {path}: is a folder")
+def _text(write: Callable[[IO[str]], None]) -> Callable[[str], None]:
+    """A writer for `Outputs.commit`: `write` to the temporary file opened as text."""
+    def writer(path: str) -> None:
+        with open(path, "w", newline="") as fh:
+            write(fh)
+
+    return writer
 
 
 # ----------------------------------------------------------------------------- commands
 
 
-def cmd_check(args) -> int:
-    from .mesh import build_mesh
-
+def cmd_check(args: argparse.Namespace) -> int:
     scene = _load(args)
-    from .report import describe_scene
-
     t0 = time.perf_counter()
     mesh = build_mesh(scene)
     print(describe_scene(scene, mesh, seconds=time.perf_counter() - t0))
     return 0
 
 
-def cmd_solve(args) -> int:
-    _check_out_paths([("--csv", args.csv), ("--json", args.json)])
+def cmd_solve(args: argparse.Namespace) -> int:
     scene = _load(args)
-    from .pipeline import solve_scene
-    from .report import solve_summary, write_solve_csv, write_solve_json
-
-    result = solve_scene(scene)
-    if args.csv:
-        with atomic_output(args.csv) as fh:
-            write_solve_csv(result, fh)
-    if args.json:
-        with atomic_output(args.json) as fh:
-            write_solve_json(result, fh)
+    with Outputs(scene.inputs) as outs:
+        outs.add("--csv", args.csv)
+        outs.add("--json", args.json)
+        outs.reserve()
+        result = solve_scene(scene)
+        outs.commit({"--csv": _text(lambda fh: write_solve_csv(result, fh)),
+                     "--json": _text(lambda fh: write_solve_json(result, fh))})
     print(solve_summary(result))
     return 0
 
 
-def cmd_render(args) -> int:
-    from .pictures import check_image_path
-
+def cmd_render(args: argparse.Namespace) -> int:
     check_image_path(args.output)
     if args.exr is not None and not args.exr.lower().endswith(".exr"):
         raise UsageError(f"--exr {args.exr}: the file name must end in .exr")
-    _check_out_paths([("-o", args.output), ("--exr", args.exr)])
     scene = _load(args)
-    from .pipeline import render_scene
-
-    picture = render_scene(scene, view=args.view, samples=args.samples, isolux=args.isolux)
-    from .pictures import write_image
-
-    write_image(args.output, picture, args.view)
-    if args.exr:
-        write_image(args.exr, picture, args.view)
+    with Outputs(scene.inputs) as outs:
+        # OpenImageIO picks the format by the file name: the temporaries keep the extension
+        outs.add("-o", args.output, suffix=os.path.splitext(args.output)[1])
+        outs.add("--exr", args.exr, suffix=".exr")
+        outs.reserve()
+        picture = render_scene(scene, view=args.view, samples=args.samples, isolux=args.isolux)
+        outs.commit({"-o": lambda path: write_image(path, picture, args.view, atomic=False),
+                     "--exr": lambda path: write_image(path, picture, args.view, atomic=False)})
     print(f"wrote {args.output}" + (f" and {args.exr}" if args.exr else "") + f" ({picture.rgb.shape[1]} x {picture.rgb.shape[0]}, view {args.view})")
     return 0
 
 
-def cmd_fit(args) -> int:
-    _check_out_paths([("--json", args.json)])
-    scene = _load(args)
+def cmd_fit(args: argparse.Namespace) -> int:
+    # fit pulls in optimistix, slow to import: only this command pays for it
     from .fit import fit_scene
-    from .report import fit_summary, write_fit_json
 
-    result = fit_scene(scene)
-    if args.json:
-        with atomic_output(args.json) as fh:
-            write_fit_json(result, fh)
+    scene = _load(args)
+    with Outputs(scene.inputs) as outs:
+        outs.add("--json", args.json)
+        outs.reserve()
+        result = fit_scene(scene)
+        outs.commit({"--json": _text(lambda fh: write_fit_json(result, fh))})
     print(fit_summary(result))
     return 0
 
 
-def cmd_export(args) -> int:
-    if args.radiance is None and args.mitsuba is None:
+def cmd_export(args: argparse.Namespace) -> int:
+    """``nishita-jax export SCENE [--radiance DIR] [--mitsuba FILE.xml]``: write the peer scenes.
+
+    The Radiance folder is created if missing (its parent must exist); the
+    Mitsuba scene's meshes go to ``<stem>_meshes/`` beside it.  Both are
+    written to temporary folders first and moved into place together.
+    """
+    radiance, mitsuba = args.radiance, args.mitsuba
+    if radiance is None and mitsuba is None:
         raise UsageError("export needs --radiance DIR and/or --mitsuba FILE")
-    from .export import cmd_export as export
+    if mitsuba is not None and not mitsuba.lower().endswith(".xml"):
+        raise UsageError(f"--mitsuba {mitsuba}: the file name must end in .xml")
+    scene = _load(args)
+    written: dict[str, str] = {}
+    with Outputs(scene.inputs) as outs:
+        outs.add("--radiance", radiance, kind="folder")
+        if mitsuba is not None:
+            name = os.path.basename(mitsuba)
+            outs.add("--mitsuba", mitsuba, kind="entries", entries=[(name, False), (os.path.splitext(name)[0] + "_meshes", True)])
+        outs.reserve()
 
-    return export(args)
+        def radiance_writer(folder: str) -> None:
+            written.update(export_radiance(scene, folder))
+
+        outs.commit({"--radiance": radiance_writer,
+                     "--mitsuba": lambda folder: export_mitsuba(scene, os.path.join(folder, os.path.basename(mitsuba)))})
+    if radiance is not None:
+        print(f"wrote {os.path.join(radiance, 'scene.rad')} and {len(written) - 1} more files; run: sh {os.path.join(radiance, 'run.sh')}")
+    if mitsuba is not None:
+        print(f"wrote {mitsuba}; render each sensor with nishita_jax.export.run_mitsuba")
+    return 0
 
 
-def cmd_bench(args) -> int:
-    from .bench import main as bench
-
-    return bench(args.rest)
+def cmd_bench(args: argparse.Namespace) -> int:
+    return int(bench.main(args.rest) or 0)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -200,7 +191,7 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--mitsuba", metavar="FILE", help="a Mitsuba 3 XML scene (FILE.xml) with one sensor per point")
     q.set_defaults(func=cmd_export)
 
-    q = sub.add_parser("bench", help="benchmarks: time against error (python -m nishita_jax.bench --help)", add_help=False)
+    q = sub.add_parser("bench", help="benchmarks: time against error (nishita-jax bench --help)", add_help=False)
     q.add_argument("rest", nargs=argparse.REMAINDER)
     q.set_defaults(func=cmd_bench)
     return p
@@ -220,8 +211,6 @@ def _enable_compilation_cache() -> None:
         os.makedirs(where, exist_ok=True)
     except OSError:
         return  # a read-only home: run without the cache
-    import jax
-
     jax.config.update("jax_compilation_cache_dir", where)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
@@ -229,12 +218,11 @@ def _enable_compilation_cache() -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    enable_float64()
     if argv[:1] == ["bench"]:
         # argparse's REMAINDER drops options such as --quick that follow a
         # subcommand, so the bench's own parser gets them untouched
-        from .bench import main as bench
-
-        return int(bench(argv[1:]) or 0)
+        return int(bench.main(argv[1:]) or 0)
     parser = _parser()
     args = parser.parse_args(argv)
     if getattr(args, "samples", None) is not None and args.samples < 1:

@@ -137,7 +137,8 @@ __all__ = [
     "export_mitsuba",
     "run_radiance",
     "run_mitsuba",
-    "cmd_export",
+    "radiance_env",
+    "radiance_options",
 ]
 
 #: lm/W of Radiance's white light: luminance L (cd/m²) is radiance L/179 W/(sr m²).
@@ -357,7 +358,7 @@ def _rad_polygon(modifier: str, ident: str, vertices: NDArray) -> str:
     return f"{modifier} polygon {ident}\n0\n0\n{3 * len(v)}\n{rows}\n"
 
 
-def _radiance_options(settings: Mapping[str, Any] | None) -> str:
+def radiance_options(settings: Mapping[str, Any] | None) -> str:
     opts = dict(RADIANCE_DEFAULTS)
     for key, value in (settings or {}).items():
         if not re.fullmatch(r"[a-z]{1,3}", key):
@@ -423,7 +424,7 @@ def export_radiance(
     radius = _SOURCE_RADIUS * scale if source_radius is None else float(source_radius)
     if not radius > 0.0:
         raise ArgumentError(f"source_radius must be positive (got {radius})")
-    options = _radiance_options(settings)
+    options = radiance_options(settings)
     names, points, normals = sensor_targets(scene)
     mats = _material_ids(scene)
 
@@ -509,7 +510,7 @@ def export_radiance(
     return written
 
 
-def _radiance_env() -> dict[str, str]:
+def radiance_env() -> dict[str, str]:
     """PATH and RAYPATH for Radiance: the system's, else the pyradiance wheel's."""
     env = dict(os.environ)
     if shutil.which("rtrace") and shutil.which("oconv"):
@@ -537,8 +538,8 @@ def run_radiance(folder: str | os.PathLike, **settings: Any) -> tuple[Float[NDAr
     run = os.path.join(folder, "run.sh")
     if not os.path.isfile(run):
         raise UsageError(f"{folder}: no run.sh (write it with export_radiance)")
-    env = _radiance_env()
-    env["RTRACE_OPTS"] = _radiance_options(settings)
+    env = radiance_env()
+    env["RTRACE_OPTS"] = radiance_options(settings)
     with open(os.path.join(folder, "points.txt")) as fh:
         count = sum(1 for line in fh if line.strip())
     t0 = time.perf_counter()
@@ -703,37 +704,3 @@ def run_mitsuba(path: str | os.PathLike, spp: int = 1024, *, variant: str = "sca
     if not np.all(np.isfinite(lux)):
         raise InternalError("Mitsuba returned a non-finite value")
     return lux, seconds
-
-
-# ----------------------------------------------------------------------------- command line
-
-
-def cmd_export(args) -> int:
-    """``nishita-jax export SCENE [--radiance DIR] [--mitsuba FILE]``: write the peer scenes.
-
-    `args` carries ``radiance`` (a folder, created if missing) and ``mitsuba``
-    (an XML path), besides the scene arguments the other commands take.
-    """
-    from .cli import _load
-
-    radiance = getattr(args, "radiance", None)
-    mitsuba = getattr(args, "mitsuba", None)
-    if radiance is None and mitsuba is None:
-        raise UsageError("export: give --radiance DIR and/or --mitsuba FILE")
-    if mitsuba is not None:
-        parent = os.path.dirname(os.path.abspath(mitsuba))
-        if not os.path.isdir(parent):
-            raise UsageError(f"--mitsuba {mitsuba}: the folder {parent} does not exist")
-        if not mitsuba.lower().endswith(".xml"):
-            raise UsageError(f"--mitsuba {mitsuba}: the file name must end in .xml")
-    if radiance is not None and os.path.exists(radiance) and not os.path.isdir(radiance):
-        raise UsageError(f"--radiance {radiance}: exists and is not a folder")
-    scene = _load(args)
-    if radiance is not None:
-        os.makedirs(radiance, exist_ok=True)
-        files = export_radiance(scene, radiance)
-        print(f"wrote {files['scene']} and {len(files) - 1} more files; run: sh {files['run']}")
-    if mitsuba is not None:
-        export_mitsuba(scene, mitsuba)
-        print(f"wrote {mitsuba}; render each sensor with nishita_jax.export.run_mitsuba")
-    return 0

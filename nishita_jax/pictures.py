@@ -20,7 +20,7 @@
   channels in physical units (luminance cd/m², illuminance, direct, indirect
   lux, face_id, depth m) with the scene name and camera as metadata.  The
   file is written under a temporary name in the same folder and renamed, so
-  a failure leaves nothing half-written.
+  a failure leaves nothing half-written (`outputs.replace_atomically`).
 
 Text is drawn with OpenImageIO's `render_text` (its wheel ships a font);
 where it has no font, a built-in 5 x 7 bitmap font is used instead.
@@ -31,13 +31,14 @@ from __future__ import annotations
 import functools
 import json
 import os
-import tempfile
+from types import ModuleType
 from typing import Any, Mapping
 
 import numpy as np
 
 from ._types import Float, NDArray
 from .errors import ArgumentError, UsageError
+from .outputs import replace_atomically
 
 __all__ = [
     "IMAGE_EXTENSIONS",
@@ -503,7 +504,7 @@ def check_image_path(path: str | os.PathLike) -> str:
     return IMAGE_EXTENSIONS[ext]
 
 
-def write_image(path: str | os.PathLike, picture: Any, view: str | None = None) -> None:
+def write_image(path: str | os.PathLike, picture: Any, view: str | None = None, *, atomic: bool = True) -> None:
     """Write a `render.Picture` to ``path``; the format follows the extension.
 
     .png, .jpg/.jpeg, .tif/.tiff: 8-bit RGB of ``view`` (default the
@@ -512,11 +513,24 @@ def write_image(path: str | os.PathLike, picture: Any, view: str | None = None) 
     (no tone mapping), with the attributes ``nishita:scene``,
     ``nishita:camera`` (JSON), ``nishita:units`` (JSON) and ``nishita:view``.
     An unknown extension raises `UsageError` before anything is done.
+    atomic: write a temporary file in the same folder and rename it into
+    place (a failure leaves the old file as it was); False writes straight
+    to ``path``, for a caller that made a temporary name itself.
     """
     import OpenImageIO as oiio
 
     path = os.fspath(path)
     fmt = check_image_path(path)
+    data, spec = _image_data(oiio, picture, view, fmt)
+    if not atomic:
+        _write_oiio(oiio, path, path, data, spec, fmt)
+        return
+    with replace_atomically(path, suffix=os.path.splitext(path)[1]) as tmp:
+        _write_oiio(oiio, tmp, path, data, spec, fmt)
+
+
+def _image_data(oiio: ModuleType, picture: Any, view: str | None, fmt: str) -> tuple[NDArray, Any]:
+    """(pixels, OpenImageIO spec with the metadata) of `picture` in format `fmt`."""
     view = _field(picture, "view") if view is None else view
     metadata = dict(_field(picture, "metadata") or {})
     if fmt == "openexr":
@@ -538,25 +552,16 @@ def write_image(path: str | os.PathLike, picture: Any, view: str | None = None) 
     spec.attribute("nishita:scene", str(metadata.get("scene", "")))
     spec.attribute("nishita:camera", json.dumps(metadata.get("camera", {})))
     spec.attribute("nishita:view", str(view))
+    return data, spec
 
-    folder = os.path.dirname(os.path.abspath(path))
-    base, ext = os.path.splitext(os.path.basename(path))
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=ext, dir=folder)
-    except OSError as exc:
-        raise OSError(f"cannot write {path!r}: {exc.strerror or exc}") from None
-    os.close(fd)
-    try:
-        out = oiio.ImageOutput.create(tmp)
-        if out is None:
-            raise OSError(f"cannot write {path!r}: OpenImageIO has no {fmt} writer ({oiio.geterror()})")
-        ok = out.open(tmp, spec) and out.write_image(np.ascontiguousarray(data))
-        err = out.geterror()
-        ok = out.close() and ok
-        if not ok:
-            raise OSError(f"cannot write {path!r}: {err or out.geterror() or 'OpenImageIO failed'}")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+
+def _write_oiio(oiio: ModuleType, target: str, path: str, data: NDArray, spec: Any, fmt: str) -> None:
+    """Write `data` to the file `target` (`path`: the name the messages give)."""
+    out = oiio.ImageOutput.create(target)
+    if out is None:
+        raise OSError(f"cannot write {path!r}: OpenImageIO has no {fmt} writer ({oiio.geterror()})")
+    ok = out.open(target, spec) and out.write_image(np.ascontiguousarray(data))
+    err = out.geterror()
+    ok = out.close() and ok
+    if not ok:
+        raise OSError(f"cannot write {path!r}: {err or out.geterror() or 'OpenImageIO failed'}")

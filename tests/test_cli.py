@@ -5,6 +5,7 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -189,3 +190,183 @@ def test_every_error_of_the_package_belongs_to_one_family():
         mod = importlib.import_module(info.name)
         own = [c for _, c in inspect.getmembers(mod, inspect.isclass) if issubclass(c, BaseException) and c.__module__ == mod.__name__]
         assert own == [] or mod is errors, (info.name, own)
+
+
+# ----------------------------------------------------------------------------- outputs never touch inputs
+
+BOX_OBJ = "\n".join(
+    [f"v {x} {y} {z}" for x in (2.2, 2.6) for y in (0.2, 0.5) for z in (0.0, 0.4)]
+    + ["f 1 3 4 2", "f 5 6 8 7", "f 1 2 6 5", "f 3 7 8 4", "f 1 5 7 3", "f 2 4 8 6"]
+) + "\n"
+
+
+@pytest.fixture
+def inputs(tmp_path):
+    """A scene with an IES light and a mesh solid, in its own folder: (scene, ies, mesh) paths."""
+    from nishita_jax.examples import example_path
+
+    folder = tmp_path / "scene"
+    folder.mkdir()
+    ies = folder / "lamp.ies"
+    ies.write_bytes((Path(example_path("computer-room")).parent / "downlight.ies").read_bytes())
+    mesh = folder / "box.obj"
+    mesh.write_text(BOX_OBJ)
+    scene = folder / "room.toml"
+    scene.write_text(SMALL + '\n[[light]]\ntype = "point"\nposition = [0.5, 1.5, 2.4]\nies = "lamp.ies"\n'
+                     '\n[[solid]]\nname = "box"\nmesh = "box.obj"\nhull = true\nmaterial = "desk"\n'
+                     '\n[camera]\neye = [2.8, 0.2, 1.5]\ntarget = [1, 1.5, 0.5]\nwidth = 16\nheight = 12\nsamples = 1\n'
+                     '\n[fit]\nfree = ["wall"]\n')
+    return scene, ies, mesh
+
+
+def _snapshot(*paths):
+    return {p: p.read_bytes() for p in paths}
+
+
+def _no_temporaries(*folders):
+    return not [p for f in folders for p in Path(f).rglob("*") if ".nishita-jax-tmp-" in p.name]
+
+
+def test_the_scene_knows_its_input_files(inputs):
+    from nishita_jax.scenefile import load_scene
+
+    scene, ies, mesh = inputs
+    assert load_scene(scene).inputs == tuple(str(p.resolve()) for p in (scene, ies, mesh))
+
+
+@pytest.mark.parametrize("route", ["csv=scene", "json=scene", "csv=ies", "json=mesh", "csv=link", "render=link", "fit=scene",
+                                   "mitsuba=link", "radiance=folder", "radiance=parent", "same-output"])
+def test_an_output_that_would_replace_an_input_is_refused_before_any_work(route, inputs, tmp_path, capsys, monkeypatch):
+    import nishita_jax.pipeline as pipeline
+
+    scene, ies, mesh = inputs
+    before = _snapshot(scene, ies, mesh)
+    link = {"csv=link": "link.csv", "render=link": "link.png", "mitsuba=link": "link.xml"}.get(route)
+    if link:
+        (tmp_path / link).symlink_to(scene)
+    monkeypatch.setattr(pipeline, "prepare", lambda *a, **k: pytest.fail("computed before refusing"))
+    argv = {
+        "csv=scene": ["solve", str(scene), "--csv", str(scene)],
+        "json=scene": ["solve", str(scene), "--json", str(scene)],
+        "csv=ies": ["solve", str(scene), "--csv", str(ies)],
+        "json=mesh": ["solve", str(scene), "--json", str(mesh)],
+        "csv=link": ["solve", str(scene), "--csv", str(tmp_path / "link.csv")],
+        "render=link": ["render", str(scene), "-o", str(tmp_path / "link.png")],
+        "fit=scene": ["fit", str(scene), "--json", str(scene)],
+        "mitsuba=link": ["export", str(scene), "--mitsuba", str(tmp_path / "link.xml")],
+        "radiance=folder": ["export", str(scene), "--radiance", str(scene.parent)],
+        "radiance=parent": ["export", str(scene), "--radiance", str(tmp_path)],
+        "same-output": ["solve", str(scene), "--csv", str(tmp_path / "r.out"), "--json", str(tmp_path / "r.out")],
+    }[route]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("nishita-jax: error: ") and err.count("\n") == 1, err
+    assert _snapshot(scene, ies, mesh) == before
+    assert not (tmp_path / "r.out").exists()
+    assert _no_temporaries(tmp_path)
+
+
+def test_an_unwritable_output_is_refused_before_the_computation_and_nothing_is_written(small, tmp_path, capsys, monkeypatch):
+    import nishita_jax.pipeline as pipeline
+
+    monkeypatch.setattr(pipeline, "prepare", lambda *a, **k: pytest.fail("computed before refusing"))
+    out_csv = tmp_path / "out.csv"
+    assert main(["solve", str(small), "--csv", str(out_csv), "--json", "/proc/x.json"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("nishita-jax: error: --json /proc/x.json: ") and err.count("\n") == 1 and ".tmp" not in err
+    assert not out_csv.exists() and _no_temporaries(tmp_path)
+    # a folder, a device and a missing folder are refused the same way
+    for target in (str(tmp_path), "/dev/null", str(tmp_path / "missing" / "r.json")):
+        assert main(["solve", str(small), "--json", target]) == 2
+        assert capsys.readouterr().err.count("\n") == 1
+
+
+@pytest.mark.parametrize("failure", [RuntimeError("a bug"), KeyboardInterrupt()])
+def test_a_failed_or_interrupted_run_leaves_the_old_files(small, tmp_path, capsys, monkeypatch, failure):
+    import nishita_jax.pipeline as pipeline
+
+    out_csv, out_json = tmp_path / "r.csv", tmp_path / "r.json"
+    out_csv.write_text("old csv")
+    out_json.write_text("old json")
+
+    def broken(*args, **kwargs):
+        raise failure
+
+    monkeypatch.setattr(pipeline, "prepare", broken)
+    assert main(["solve", str(small), "--csv", str(out_csv), "--json", str(out_json)]) == (130 if isinstance(failure, KeyboardInterrupt) else 1)
+    assert out_csv.read_text() == "old csv" and out_json.read_text() == "old json"
+    assert _no_temporaries(tmp_path)
+
+
+def test_a_failing_writer_leaves_no_partial_set(small, tmp_path, monkeypatch):
+    """Outputs are written together: when the JSON cannot be made, the CSV is not replaced either."""
+    import nishita_jax.cli as cli
+
+    out_csv, out_json = tmp_path / "r.csv", tmp_path / "r.json"
+    out_csv.write_text("old csv")
+
+    def broken(result, fh):
+        fh.write("{half")
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(cli, "write_solve_json", broken)
+    assert main(["solve", str(small), "--csv", str(out_csv), "--json", str(out_json)]) == 1
+    assert out_csv.read_text() == "old csv" and not out_json.exists()
+    assert _no_temporaries(tmp_path)
+
+
+def test_render_writes_image_and_exr_together(inputs, tmp_path, monkeypatch):
+    import nishita_jax.cli as cli
+
+    scene, _, _ = inputs
+    png, exr = tmp_path / "v.png", tmp_path / "v.exr"
+    assert main(["render", str(scene), "-o", str(png), "--exr", str(exr)]) == 0
+    assert png.stat().st_size > 0 and exr.stat().st_size > 0
+    old = _snapshot(png, exr)
+    real = cli.write_image
+
+    def exr_fails(path, picture, view, atomic=True):
+        if str(path).endswith(".exr"):
+            raise OSError("cannot write the EXR")
+        real(path, picture, view, atomic=atomic)
+
+    monkeypatch.setattr(cli, "write_image", exr_fails)
+    assert main(["render", str(scene), "-o", str(png), "--exr", str(exr), "--view", "illuminance"]) == 1
+    assert _snapshot(png, exr) == old and _no_temporaries(tmp_path)
+
+
+def test_export_writes_both(tmp_path, capsys):
+    assert main(["export", "--example", "empty-room", "--radiance", str(tmp_path / "rad"), "--mitsuba", str(tmp_path / "room.xml")]) == 0
+    assert (tmp_path / "rad" / "scene.rad").is_file() and (tmp_path / "rad" / "run.sh").is_file()
+    assert (tmp_path / "room.xml").is_file() and list((tmp_path / "room_meshes").glob("*.obj"))
+    assert "wrote" in capsys.readouterr().out
+    assert _no_temporaries(tmp_path)
+    assert main(["export", "--example", "empty-room"]) == 2
+    assert "radiance DIR" in capsys.readouterr().err
+    assert main(["export", "--example", "empty-room", "--mitsuba", str(tmp_path / "a.txt")]) == 2
+    assert "must end in .xml" in capsys.readouterr().err
+
+
+def test_export_into_an_existing_folder_keeps_other_files(tmp_path):
+    rad = tmp_path / "rad"
+    rad.mkdir()
+    (rad / "notes.txt").write_text("mine")
+    (rad / "scene.rad").write_text("old")
+    assert main(["export", "--example", "computer-room", "--radiance", str(rad), "--mitsuba", str(rad / "m.xml")]) == 0
+    assert (rad / "notes.txt").read_text() == "mine"
+    assert (rad / "scene.rad").read_text() != "old" and (rad / "m.xml").is_file() and (rad / "m_meshes").is_dir()
+    assert _no_temporaries(tmp_path)
+
+
+def test_an_export_that_fails_leaves_nothing(inputs, tmp_path, capsys):
+    """Regression: an IES file with a NaN ballast factor failed the export after the IES file was copied."""
+    scene, ies, _ = inputs
+    text = ies.read_text().splitlines()
+    k = next(i for i, line in enumerate(text) if line.startswith("TILT=")) + 2  # the ballast line
+    text[k] = "nan" + text[k][text[k].index(" "):]
+    ies.write_text("\n".join(text) + "\n")
+    out = tmp_path / "rad"
+    assert main(["export", str(scene), "--radiance", str(out), "--mitsuba", str(tmp_path / "m.xml")]) == 1
+    capsys.readouterr()
+    assert not out.exists() and not (tmp_path / "m.xml").exists() and not (tmp_path / "m_meshes").exists()
+    assert _no_temporaries(tmp_path)

@@ -9,7 +9,6 @@ missing.  Run with ``-s`` to see the measured agreement.
 
 from __future__ import annotations
 
-import argparse
 import os
 import shutil
 import subprocess
@@ -29,7 +28,6 @@ from nishita_jax.export import (
     RADIANCE_EFFICACY,
     _euler_matrix,
     _xform_angles,
-    cmd_export,
     export_mitsuba,
     export_radiance,
     run_mitsuba,
@@ -204,7 +202,7 @@ def ies_scene(tmp_path, aim, c0, sensors, multiplier=1.5, header="IESNA:LM-63-20
 
 
 def test_targets_in_csv_order():
-    from nishita_jax.cli import example_path
+    from nishita_jax.examples import example_path
     from nishita_jax.sensors import scene_targets
 
     scene = load_scene(example_path("computer-room"))
@@ -216,7 +214,7 @@ def test_targets_in_csv_order():
 
 
 def test_radiance_files_orientation_and_units(tmp_path):
-    from nishita_jax.cli import example_path
+    from nishita_jax.examples import example_path
 
     scene = load_scene(example_path("computer-room"))
     files = export_radiance(scene, tmp_path)
@@ -297,7 +295,7 @@ def test_xform_angles_rebuild_the_rotation(seed, lock):
 
 
 def test_mitsuba_files(tmp_path):
-    from nishita_jax.cli import example_path
+    from nishita_jax.examples import example_path
 
     scene = load_scene(example_path("computer-room"))
     path = export_mitsuba(scene, tmp_path / "room.xml", spp=16)
@@ -349,19 +347,6 @@ def test_missing_radiance_is_named(monkeypatch, tmp_path):
     monkeypatch.setenv("PATH", str(tmp_path / "nowhere"))
     with pytest.raises(PeerMissingError, match="pip install pyradiance"):
         run_radiance(tmp_path)
-
-
-def test_cmd_export_writes_both(tmp_path, capsys):
-
-    args = argparse.Namespace(scene=None, example="empty-room", radiance=str(tmp_path / "rad"), mitsuba=str(tmp_path / "room.xml"))
-    assert cmd_export(args) == 0
-    assert (tmp_path / "rad" / "scene.rad").is_file() and (tmp_path / "rad" / "run.sh").is_file()
-    assert (tmp_path / "room.xml").is_file()
-    assert "wrote" in capsys.readouterr().out
-    with pytest.raises(UsageError, match="radiance DIR"):
-        cmd_export(argparse.Namespace(scene=None, example="empty-room", radiance=None, mitsuba=None))
-    with pytest.raises(UsageError, match="must end in .xml"):
-        cmd_export(argparse.Namespace(scene=None, example="empty-room", radiance=None, mitsuba=str(tmp_path / "a.txt")))
 
 
 # ----------------------------------------------------------------------------- Radiance against closed forms
