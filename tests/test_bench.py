@@ -11,6 +11,7 @@ import pytest
 
 from nishita_jax.errors import ArgumentError
 from nishita_jax import bench
+from nishita_jax.examples import builders, load_example
 from nishita_jax.export import sensor_targets
 from nishita_jax.pipeline import evaluate, prepare
 from nishita_jax.scene import AreaLight
@@ -66,32 +67,32 @@ def test_median_reference_spread():
 
 def test_scene_toml_round_trips():
     for name in ("computer-room", "closed-room", "integrating-sphere"):
-        scene = bench._example(name)
-        again = scene_from_dict(tomllib.loads(bench.scene_toml(scene)))
+        scene = load_example(name)
+        again = scene_from_dict(tomllib.loads(builders.scene_toml(scene)))
         assert scene_to_dict(again) == scene_to_dict(scene)
 
 
 def test_peer_compatible_moves_sources_off_faces():
-    shipped = bench._example("computer-room-day")
-    scene, dropped = bench.peer_compatible(shipped)
+    shipped = load_example("computer-room-day")
+    scene, dropped = builders.peer_compatible(shipped)
     assert dropped == ("window centre",)
     light = scene.lights[0]
     assert isinstance(light, AreaLight)
     # moved 1e-4 of the scene into the room (the window is the x = 8 wall), the glass behind it black
     np.testing.assert_allclose(light.vertices[:, 0], 8.0 - 1e-4 * shipped.length_scale, rtol=1e-6)
-    assert scene.materials[bench.BLACK] == 0.0
-    assert [p.material for p in scene.patches].count(bench.BLACK) == 1
-    night, dropped = bench.peer_compatible(bench._example("computer-room"))
-    assert dropped == () and [p.material for p in night.patches].count(bench.BLACK) == 2
-    closed = bench._example("closed-room")
-    untouched, none = bench.peer_compatible(closed)
+    assert scene.materials[builders.BLACK] == 0.0
+    assert [p.material for p in scene.patches].count(builders.BLACK) == 1
+    night, dropped = builders.peer_compatible(load_example("computer-room"))
+    assert dropped == () and [p.material for p in night.patches].count(builders.BLACK) == 2
+    closed = load_example("closed-room")
+    untouched, none = builders.peer_compatible(closed)
     assert none == () and untouched is closed  # a point source touches no face: nothing to change
 
 
 def test_peer_compatible_keeps_the_direct_light():
     """Moving the luminaires 1 mm down changes the desk-top direct light by well under 0.1 %."""
-    shipped = bench._example("computer-room")
-    scene, _ = bench.peer_compatible(shipped)
+    shipped = load_example("computer-room")
+    scene, _ = builders.peer_compatible(shipped)
     from nishita_jax.direct import illuminance
 
     p = np.array([s.position for s in shipped.sensors[:12]])
@@ -102,11 +103,11 @@ def test_peer_compatible_keeps_the_direct_light():
 
 
 def test_surface_grid_scene_covers_every_face():
-    scene = bench.surface_grid_scene(bench._example("closed-room"), spacing=0.5, workplane=1.0, height=0.8)
+    scene = builders.surface_grid_scene(load_example("closed-room"), spacing=0.5, workplane=1.0, height=0.8)
     names, pts, nrm = sensor_targets(scene)
     # 4 x 3 x 2.5 m at 0.5 m: 2 (8 x 6) + 2 (8 x 5) + 2 (6 x 5) cell centres, plus a 4 x 3 workplane
     assert len(pts) == 2 * 48 + 2 * 40 + 2 * 30 + 12
-    assert not bench._inside_solids(scene, pts, nrm).any()
+    assert not builders.inside_solids(scene, pts, nrm).any()
     r = evaluate(prepare(scene, width=0.8))
     from nishita_jax.sensors import NEAR_SURFACE_CELLS
 
@@ -125,7 +126,7 @@ def test_surface_grid_scene_covers_every_face():
 
 
 def test_sphere_reference_matches_the_solution():
-    scene = bench.with_centroid_sensors(bench._example("integrating-sphere"), every=40)
+    scene = builders.with_centroid_sensors(load_example("integrating-sphere"), every=40)
     ref, how = bench.sphere_reference(scene)
     assert "closed form" in how
     r = evaluate(prepare(scene))
@@ -134,9 +135,9 @@ def test_sphere_reference_matches_the_solution():
 
 def test_bench_errors_are_value_errors():
     with pytest.raises(ArgumentError):
-        bench.sphere_reference(bench._example("computer-room"))
+        bench.sphere_reference(load_example("computer-room"))
     with pytest.raises(ValueError):
-        bench._toml_value(float("nan"))
+        builders.toml_value(float("nan"))
 
 
 @pytest.fixture(scope="module")
@@ -195,3 +196,17 @@ def test_quick_skips_table(quick):
     text = (quick / "bench.md").read_text()
     assert "What each stage skipped" in text
     assert "shadow pair tests culled" in text
+
+
+def test_the_micro_benchmarks_print_their_figures(tmp_path, capsys):
+    """Each stage's micro-benchmark runs (small sizes) and its tables reach bench.md; no machine paths."""
+    assert bench.main(["direct", "shadows", "visibility", "solve", "fit", "render", "--quick", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "failed" not in out
+    text = (tmp_path / "bench.md").read_text()
+    for title in ("direct light without shadows", "shadows: the exact penumbra path", "visibility_matrix", "form-factor kernel",
+                  "seconds per bounce", "row sums of G", "float32 against float64", "batch solves", "render 'computer-room'"):
+        assert title in text, title
+    data = json.loads((tmp_path / "bench.json").read_text())
+    direct = next(t for t in data["tables"] if t["title"].startswith("direct light"))
+    assert all(r["finite"] and r["points/s"] > 0 for r in direct["rows"])

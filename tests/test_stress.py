@@ -1,7 +1,7 @@
 """Stress tests: the edges of the input space never give NaN or Inf, and the error stays bounded.
 
 The scenes are small variations of one closed box room of uniform
-reflectance with a point source (`nishita_jax.bench.closed_room_scene`): its
+reflectance with a point source (`nishita_jax.examples.builders.closed_room_scene`): its
 flux balance, absorbed = sum (1 - rho) E dA = emitted, is exact for the true
 interreflection, so its error measures the discretisation whatever the
 geometry.  Direct light is checked against an independent quadrature over
@@ -25,6 +25,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from nishita_jax import bench
+from nishita_jax.examples import builders
 from nishita_jax.direct import illuminance
 from nishita_jax.pipeline import evaluate, prepare
 from nishita_jax.scene import AreaLight
@@ -74,7 +75,7 @@ def hemisphere_quadrature(vertices, luminance, point, normal, n=600):
 
 @pytest.mark.parametrize("rho", [0.9, 0.99, 0.999])
 def test_linear_solve_converges_up_to_0999(rho):
-    r, bal = _balance(bench.closed_room_scene(rho=rho), method=LinearSolve())
+    r, bal = _balance(builders.closed_room_scene(rho=rho), method=LinearSolve())
     assert r.result_code == "successful"
     # the discretisation error of the balance (1.6 % at this width) is not amplified by 1/(1 - rho)
     assert abs(bal) < 0.03, bal
@@ -84,13 +85,13 @@ def test_linear_solve_converges_up_to_0999(rho):
                                        "fall short by up to 1e-3 (area-weighted 1.4e-4) and reciprocity is off by up to 10 %; "
                                        "1/(1 - rho) = 1000 turns that into a flux balance of -12 % (+1.6 % at W = 0.5)")
 def test_linear_solve_balances_at_0999_on_a_finer_mesh():
-    r, bal = _balance(bench.closed_room_scene(rho=0.999), method=LinearSolve(), width=0.25)
+    r, bal = _balance(builders.closed_room_scene(rho=0.999), method=LinearSolve(), width=0.25)
     assert r.result_code == "successful"
     assert abs(bal) < 0.03, bal
 
 
 def test_auto_converges_at_09():
-    r, bal = _balance(bench.closed_room_scene(rho=0.9), method=Series(rtol=1e-3))
+    r, bal = _balance(builders.closed_room_scene(rho=0.9), method=Series(rtol=1e-3))
     assert r.result_code == "successful"
     assert abs(bal) < 0.03, bal
 
@@ -99,14 +100,14 @@ def test_auto_converges_at_09():
 def test_auto_converges_up_to_0999(rho):
     # regression: 'auto' used to stop at max_bounces = 200 with the flux 12 % (0.99)
     # and 81 % (0.999) short; it now finishes with the linear solve
-    r, bal = _balance(bench.closed_room_scene(rho=rho), method=Series(rtol=1e-3))
+    r, bal = _balance(builders.closed_room_scene(rho=rho), method=Series(rtol=1e-3))
     assert r.result_code == "successful"
     assert "LinearSolve" in r.method
     assert abs(bal) < 0.03, bal
 
 
 def test_high_reflectance_series_never_nan():
-    r, _ = _balance(bench.closed_room_scene(rho=0.999), method=Series(rtol=1e-3))
+    r, _ = _balance(builders.closed_room_scene(rho=0.999), method=Series(rtol=1e-3))
     assert r.result_code in ("successful", "max_bounces_reached")
     assert np.all(r.target_total > 0)
 
@@ -116,7 +117,7 @@ def test_high_reflectance_series_never_nan():
 
 @pytest.fixture(scope="module")
 def unit_room():
-    return evaluate(prepare(bench.closed_room_scene(width=W)))
+    return evaluate(prepare(builders.closed_room_scene(width=W)))
 
 
 @settings(max_examples=6, deadline=None)
@@ -124,7 +125,7 @@ def unit_room():
 def test_scale_1mm_to_1km(unit_room, log_across):
     """Fixed intensities: E ~ 1/s^2, exactly (every tolerance is relative to the scene size)."""
     s = 10.0**log_across / float(np.linalg.norm([4.0, 3.0, 2.5]))
-    r = evaluate(prepare(bench.closed_room_scene(width=W, scale=s)))
+    r = evaluate(prepare(builders.closed_room_scene(width=W, scale=s)))
     _finite(r)
     assert r.mesh_points == unit_room.mesh_points
     np.testing.assert_allclose(r.target_total * s * s, unit_room.target_total, rtol=1e-9)
@@ -133,14 +134,14 @@ def test_scale_1mm_to_1km(unit_room, log_across):
 @pytest.mark.parametrize("across", [1e-3, 1e3])
 def test_scale_extremes_pinned(unit_room, across):
     s = across / float(np.linalg.norm([4.0, 3.0, 2.5]))
-    r = evaluate(prepare(bench.closed_room_scene(width=W, scale=s)))
+    r = evaluate(prepare(builders.closed_room_scene(width=W, scale=s)))
     np.testing.assert_allclose(r.target_total * s * s, unit_room.target_total, rtol=1e-9)
 
 
 @pytest.mark.parametrize("offset", [1e3, 1e5])
 def test_far_from_the_origin(unit_room, offset):
     """The same room 1 km and 100 km from the origin: the relative tolerances still hold."""
-    d = scene_to_dict(bench.closed_room_scene(width=W))
+    d = scene_to_dict(builders.closed_room_scene(width=W))
     shift = np.array([offset, -offset, 0.5 * offset])
     d["room"]["min"] = (np.asarray(d["room"]["min"]) + shift).tolist()
     d["room"]["max"] = (np.asarray(d["room"]["max"]) + shift).tolist()
@@ -153,7 +154,7 @@ def test_far_from_the_origin(unit_room, offset):
 
 
 def test_linear_in_intensity(unit_room):
-    d = scene_to_dict(bench.closed_room_scene(width=W))
+    d = scene_to_dict(builders.closed_room_scene(width=W))
     d["light"][0]["intensity"] *= 7.5
     r = evaluate(prepare(scene_from_dict(d)))
     np.testing.assert_allclose(r.target_total, 7.5 * unit_room.target_total, rtol=1e-12)
@@ -165,15 +166,17 @@ def test_linear_in_intensity(unit_room):
 def test_float32_matches_float64(tmp_path):
     path = tmp_path / "room.toml"
     desk = [{"name": "desk", "min": [0.5, 1.8, 0.0], "max": [1.7, 2.6, 0.72], "material": "uniform"}]
-    path.write_text(bench.scene_toml(bench.closed_room_scene(width=W, solid=desk)))
+    path.write_text(builders.scene_toml(builders.closed_room_scene(width=W, solid=desk)))
+    # float32 unless float64 is switched on (nishita_jax.enable_float64)
     code = ("import json, sys, nishita_jax, jax; from nishita_jax import load_scene, solve_scene; "
+            "sys.argv[2] == '1' and nishita_jax.enable_float64(); "
             "r = solve_scene(load_scene(sys.argv[1])); "
             "print(json.dumps([jax.config.jax_enable_x64, r.target_total.tolist()]))")
     out = {}
     for flag in ("0", "1"):
-        env = {**os.environ, "NISHITA_JAX_X64": flag, "JAX_PLATFORMS": "cpu"}
+        env = {**os.environ, "JAX_PLATFORMS": "cpu"}
         env.pop("JAX_ENABLE_X64", None)
-        proc = subprocess.run([sys.executable, "-c", code, str(path)], env=env, capture_output=True, text=True, timeout=120)
+        proc = subprocess.run([sys.executable, "-c", code, str(path), flag], env=env, capture_output=True, text=True, timeout=120)
         assert proc.returncode == 0, proc.stderr[-2000:]
         x64, lux = json.loads(proc.stdout.strip().splitlines()[-1])
         assert x64 == (flag == "1")
@@ -194,13 +197,13 @@ def test_sensors_on_edges_and_corners():
 @pytest.mark.parametrize("width", [0.5, 0.5 * (1 + 1e-12), 0.5 * (1 - 1e-12), 0.25])
 def test_mesh_nodes_on_edges(width):
     """Widths that divide the room's sides exactly put mesh nodes on every edge and corner."""
-    r, bal = _balance(bench.closed_room_scene(), width=width)
+    r, bal = _balance(builders.closed_room_scene(), width=width)
     assert abs(bal) < 0.03, bal
 
 
 def test_width_a_hair_either_side_of_a_divisor():
-    a = evaluate(prepare(bench.closed_room_scene(), width=0.5 * (1 + 1e-12)))
-    b = evaluate(prepare(bench.closed_room_scene(), width=0.5 * (1 - 1e-12)))
+    a = evaluate(prepare(builders.closed_room_scene(), width=0.5 * (1 + 1e-12)))
+    b = evaluate(prepare(builders.closed_room_scene(), width=0.5 * (1 - 1e-12)))
     # a node count that jumps by one changes the answer by the discretisation error only
     np.testing.assert_allclose(a.target_total, b.target_total, rtol=0.03)
 
@@ -209,24 +212,24 @@ def test_width_a_hair_either_side_of_a_divisor():
 
 
 def test_two_solids_a_nanometre_apart():
-    touching = _balance(bench.coincident_boxes(0.0))[0]
+    touching = _balance(builders.coincident_boxes(0.0))[0]
     for gap in (1e-9, 1e-6):
-        r, bal = _balance(bench.coincident_boxes(gap))
+        r, bal = _balance(builders.coincident_boxes(gap))
         assert abs(bal) < 0.03
         np.testing.assert_allclose(r.sensor_total, touching.sensor_total, rtol=1e-4)
 
 
 def test_desk_a_micron_above_the_floor_is_finite():
     for gap in (1e-9, 1e-6):
-        r, bal = _balance(bench.coincident_desk(gap))
+        r, bal = _balance(builders.coincident_desk(gap))
         assert abs(bal) < 0.03, bal
 
 
 def test_desk_a_micron_above_the_floor_reads_as_on_it():
     """Regression: the floor under a desk 1 um up was meshed, and a floor sensor 0.1 m from the desk's
     foot interpolated the dark nodes under it: 138 -> 83 lux (-40 %) at W = 0.5 (mesh.py, TOL.contact)."""
-    on = _balance(bench.coincident_desk(0.0))[0]
-    lifted = _balance(bench.coincident_desk(1e-6))[0]
+    on = _balance(builders.coincident_desk(0.0))[0]
+    lifted = _balance(builders.coincident_desk(1e-6))[0]
     np.testing.assert_allclose(lifted.sensor_total, on.sensor_total, rtol=0.01)
 
 
@@ -239,7 +242,7 @@ def test_sliver_fin():
     for thick in (1e-3, 1e-2):
         fin = [{"name": "fin", "min": [0.5, 1.5, 0.0], "max": [5.5, 1.5 + thick, 0.72], "material": "uniform"}]
         extra = [{"name": "by the fin", "position": [3.0, 1.4, 0.0], "normal": [0, 0, 1]}]
-        scene = bench.closed_room_scene(size=(6.0, 4.0, 2.5), light=(3.0, 1.0, 2.0), solid=fin, sensor=extra)
+        scene = builders.closed_room_scene(size=(6.0, 4.0, 2.5), light=(3.0, 1.0, 2.0), solid=fin, sensor=extra)
         r, bal = _balance(scene)
         assert abs(bal) < 0.04, (thick, bal)
         out[thick] = r.sensor_total
@@ -251,7 +254,7 @@ def test_sliver_fin():
 
 @pytest.mark.parametrize("case", range(3))
 def test_grazing_sources_against_hemisphere_quadrature(case):
-    name, v, pts, nrm = bench._grazing_cases()[case]
+    name, v, pts, nrm = bench.grazing_cases()[case]
     exact = np.asarray(illuminance(AreaLight(v, 1000.0), pts, nrm))
     assert np.all(np.isfinite(exact)) and np.all(exact >= 0.0)
     quad = np.array([hemisphere_quadrature(v, 1000.0, p, n) for p, n in zip(pts, nrm)])
@@ -267,13 +270,13 @@ def test_panel_foot_tends_to_half_pi_l():
 
 
 def test_receivers_in_the_source_plane_get_nothing():
-    name, v, pts, nrm = bench._grazing_cases()[2]
+    name, v, pts, nrm = bench.grazing_cases()[2]
     e = np.asarray(illuminance(AreaLight(v, 1000.0), pts[:1], nrm[:1]))
     assert e[0] == 0.0
 
 
 def _room_with(light: dict):
-    d = scene_to_dict(bench.closed_room_scene())
+    d = scene_to_dict(builders.closed_room_scene())
     d["light"] = [light]
     return scene_from_dict(d)
 
@@ -290,10 +293,10 @@ def test_tube_lying_in_the_ceiling_plane():
 
 def test_panel_cutting_a_desk_top_plane_in_the_room():
     """The pipeline's shadowed direct light equals the unshadowed exact value where nothing is in between."""
-    name, v, pts, nrm = bench._grazing_cases()[1]
+    name, v, pts, nrm = bench.grazing_cases()[1]
     desk = [{"name": "desk", "min": [1.0, 1.0, 0.0], "max": [2.0, 1.8, 0.72], "material": "uniform"}]
     sensors = [{"name": f"s{k}", "position": p.tolist(), "normal": n.tolist()} for k, (p, n) in enumerate(zip(pts, nrm))]
-    d = scene_to_dict(bench.closed_room_scene(solid=desk, sensor=sensors))
+    d = scene_to_dict(builders.closed_room_scene(solid=desk, sensor=sensors))
     d["light"] = [{"type": "area", "vertices": v.tolist(), "luminance": 1000.0}]
     r = evaluate(prepare(scene_from_dict(d), width=W))
     _finite(r)
@@ -324,7 +327,7 @@ L_ROOM = float(np.linalg.norm([4.0, 3.0, 2.5]))
 @pytest.mark.parametrize("rel", [1e-7, 1e-3])
 def test_point_source_a_hair_from_the_ceiling_direct_is_exact(rel):
     d = rel * L_ROOM
-    scene = bench.closed_room_scene(light=(2.0, 1.5, 2.5 - d),
+    scene = builders.closed_room_scene(light=(2.0, 1.5, 2.5 - d),
                                     sensor=[{"name": "under", "position": [2.0, 1.5, 2.5], "normal": [0, 0, -1]}])
     r, _ = _balance(scene)
     np.testing.assert_allclose(r.sensor_direct[-1], 500.0 / d**2, rtol=1e-6)
@@ -336,7 +339,7 @@ def test_point_source_a_hair_from_the_ceiling_direct_is_exact(rel):
 @pytest.mark.parametrize("rel", [1e-7, 1e-3])
 def test_point_source_a_hair_from_the_ceiling_balances(rel):
     d = rel * L_ROOM
-    r, bal = _balance(bench.closed_room_scene(light=(2.0, 1.5, 2.5 - d)))
+    r, bal = _balance(builders.closed_room_scene(light=(2.0, 1.5, 2.5 - d)))
     assert abs(bal) < 0.05, bal
 
 

@@ -1,8 +1,10 @@
 """Benchmarks that print figures: accuracy against run time, against the peers, on the workloads users run.
 
 Run ``nishita-jax bench [SUITE ...] [--quick] [--out DIR]`` (or ``python -m
-nishita_jax.bench``).  With no SUITE every suite runs (with ``--quick``:
-peers, w1, w4 and skips, in under two minutes).  Tables go to stdout and to
+nishita_jax.bench``).  With no SUITE every suite below but the
+micro-benchmarks runs (with ``--quick``: peers, w1, w4 and skips, in under
+two minutes); the micro-benchmarks of the stages (``direct``, ``shadows``,
+``visibility``, ``solve``, ``fit``, ``render``, `micro`) run when named.  Tables go to stdout and to
 ``DIR/bench.md``, every measured point to ``DIR/bench.json``, the plot of time
 against error to ``DIR/bench.png`` (if matplotlib is installed).
 
@@ -22,7 +24,7 @@ Scenes: the computer room at night and by day, the closed room and the
 integrating sphere.  nishita-jax sweeps the mesh width W (eq. 10) with
 "auto" bounces, the number of bounces K = 1..8, "auto" and the linear solve
 at the default width, in float64 and in float32 (a separate process with
-``NISHITA_JAX_X64=0``).  Radiance runs ``rtrace -I`` (`export.run_radiance`)
+``JAX_ENABLE_X64=0``).  Radiance runs ``rtrace -I`` (`export.run_radiance`)
 with ``-ab 8 -aa 0`` and ``-ad`` 128..4096, again with ``-lw 1e-3`` (paths
 end sooner: several times faster, biased low), and once with the ambient
 cache (``-aa 0.2 -ad 1024``); Mitsuba 3 (`export.run_mitsuba`, ``scalar_rgb``,
@@ -113,10 +115,12 @@ hair's breadth from a wall), each printing its error.
 Timings on a shared machine are noisy: the load average is printed before
 and after each suite and stored in the JSON.
 
-Layout: `errors` (references and error arithmetic), `scenes`, `measure`
-(fresh-process workers), `known` (the closed-form suites), `core` (rows,
-ladders, scoring), `peers`, `workloads` (W1-W4), `stress` (skips and
-stress), `output` (tables, JSON, plot); this file holds `main`.
+Layout: `metrics` (references and error arithmetic), `measure`
+(fresh-process workers), `kernels` (the interreflection core's timed
+cases), `known` (the closed-form suites), `core` (rows, ladders, scoring),
+`peers`, `workloads` (W1-W4), `stress` (skips and stress), `micro` (the
+stages' micro-benchmarks), `output` (tables, JSON, plot); this file holds
+`main`.  The scenes are built by `nishita_jax.examples.builders`.
 """
 
 from __future__ import annotations
@@ -125,37 +129,21 @@ import argparse
 import datetime
 import os
 import sys
+import traceback
+from typing import Callable, Sequence
 
-from .errors import (
-    BLACK,
-    median_reference,
-    relative_errors,
-    setting_for_error,
-    sphere_reference,
-    time_at_error,
-)
-from .scenes import (
-    _example,
-    _inside_solids,
-    _toml_value,
-    closed_room_scene,
-    peer_compatible,
-    points_scene,
-    scene_toml,
-    surface_grid_scene,
-    with_centroid_sensors,
-)
-from .measure import _load, _spawn, _worker, peers_available
-from .known import absorbed_flux, convergence_table, energy_balance, sphere_scene, sphere_table, stage_table
+from ..precision import enable_float64
 from .core import Bench, Row
+from .known import absorbed_flux, convergence_table, energy_balance, sphere_scene, sphere_table, stage_table
+from .measure import load_average, peers_available
+from .metrics import median_reference, relative_errors, setting_for_error, sphere_reference, time_at_error
+from .micro import suite_direct, suite_fit, suite_render, suite_shadows, suite_solve, suite_visibility
+from .output import write_outputs
 from .peers import suite_peers
-from .workloads import suite_w1, suite_w2, suite_w3, suite_w4
 from .stress import (
     EDGE_SENSORS,
-    _grazing_cases,
-    coincident_boxes,
-    coincident_desk,
     edge_scene_pair,
+    grazing_cases,
     grazing_errors,
     hemisphere_direct,
     stress_cases,
@@ -163,28 +151,22 @@ from .stress import (
     suite_skips,
     suite_stress,
 )
-from .output import write_outputs
+from .workloads import suite_w1, suite_w2, suite_w3, suite_w4
 
 __all__ = [
-    "BLACK",
     "Bench",
     "EDGE_SENSORS",
     "Row",
     "absorbed_flux",
-    "closed_room_scene",
-    "coincident_boxes",
-    "coincident_desk",
     "convergence_table",
     "edge_scene_pair",
     "energy_balance",
+    "grazing_cases",
     "grazing_errors",
     "hemisphere_direct",
     "median_reference",
-    "peer_compatible",
     "peers_available",
-    "points_scene",
     "relative_errors",
-    "scene_toml",
     "setting_for_error",
     "sphere_reference",
     "sphere_scene",
@@ -192,39 +174,55 @@ __all__ = [
     "stage_table",
     "stress_cases",
     "stress_flux_balance",
+    "suite_direct",
+    "suite_fit",
     "suite_peers",
+    "suite_render",
+    "suite_shadows",
     "suite_skips",
+    "suite_solve",
     "suite_stress",
+    "suite_visibility",
     "suite_w1",
     "suite_w2",
     "suite_w3",
     "suite_w4",
-    "surface_grid_scene",
     "time_at_error",
-    "with_centroid_sensors",
     "write_outputs",
     "main",
 ]
 
+#: the suites a run without names runs (against the peers, the workloads, known answers)
 SUITES = ("energy", "convergence", "sphere", "stages", "peers", "w1", "w2", "w3", "w4", "skips", "stress")
+#: the micro-benchmarks of the stages (`micro`): only when named
+MICRO = ("direct", "shadows", "visibility", "solve", "fit", "render")
 QUICK_DEFAULT = ("peers", "w1", "w4", "skips")
 
+_SUITE_FUNCTIONS: dict[str, Callable[[Bench], None]] = {
+    "peers": suite_peers, "w1": suite_w1, "w2": suite_w2, "w3": suite_w3, "w4": suite_w4, "skips": suite_skips, "stress": suite_stress,
+    "direct": suite_direct, "shadows": suite_shadows, "visibility": suite_visibility, "solve": suite_solve, "fit": suite_fit,
+    "render": suite_render,
+}
 
-def main(argv=None) -> int:
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``nishita-jax bench [SUITE ...] [--quick] [--out DIR]`` (see the module docstring)."""
+    enable_float64()
     p = argparse.ArgumentParser(prog="nishita-jax bench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("suite", nargs="*", help=f"any of {', '.join(SUITES)} (default: all; with --quick: {', '.join(QUICK_DEFAULT)})")
+    p.add_argument("suite", nargs="*", help=f"any of {', '.join(SUITES + MICRO)} (default: {', '.join(SUITES)}; "
+                                            f"with --quick: {', '.join(QUICK_DEFAULT)})")
     p.add_argument("--quick", action="store_true", help="small ladders and one peer setting each, no W2/W3: under two minutes")
     p.add_argument("--out", default="bench-out", help="folder for bench.md, bench.json and bench.png (default ./bench-out)")
     args = p.parse_args(argv)
     suites = args.suite or list(QUICK_DEFAULT if args.quick else SUITES)
     for s in suites:
-        if s not in SUITES:
-            p.error(f"unknown suite {s} (choose from {', '.join(SUITES)})")
+        if s not in SUITES + MICRO:
+            p.error(f"unknown suite {s} (choose from {', '.join(SUITES + MICRO)})")
     if args.quick and ({"w2", "w3"} & set(suites)):
         p.error("--quick leaves out W2 and W3 (they need minutes)")
     bench = Bench(out=os.path.abspath(args.out), quick=args.quick)
     started = datetime.datetime.now().isoformat(timespec="seconds")
-    load_before = _load()
+    load_before = load_average()
     print(f"nishita-jax bench: {', '.join(suites)}{' (quick)' if args.quick else ''}; load {load_before} on {os.cpu_count()} CPUs; "
           f"peers {bench.peers}")
     q = args.quick
@@ -233,8 +231,6 @@ def main(argv=None) -> int:
             _run_suite(bench, suite, q)
         except Exception as exc:  # noqa: BLE001
             # one failed suite (a peer's crash, or a bug here) must not lose the figures of the others
-            import traceback
-
             traceback.print_exc()
             bench.say(f"suite {suite} failed: {type(exc).__name__}: {exc}")
         write_outputs(bench, started, load_before, final=False)
@@ -259,8 +255,7 @@ def _run_suite(bench: Bench, suite: str, q: bool) -> None:
     elif suite == "stages":
         bench.table("seconds per stage, computer room", stage_table((1000,) if q else (1000, 5000, 20000)))
     else:
-        {"peers": suite_peers, "w1": suite_w1, "w2": suite_w2, "w3": suite_w3, "w4": suite_w4,
-         "skips": suite_skips, "stress": suite_stress}[suite](bench)
+        _SUITE_FUNCTIONS[suite](bench)
 
 
 if __name__ == "__main__":

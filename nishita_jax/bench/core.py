@@ -5,15 +5,20 @@ from __future__ import annotations
 import dataclasses
 import os
 import sys
-from typing import Any, Sequence
+from typing import Sequence
 
 import numpy as np
 
-from ..errors import InternalError
 from .._types import NDArray
-from .errors import _max, _rms, relative_errors
-from .scenes import scene_toml
-from .measure import _spawn, peers_available
+from ..errors import InternalError
+from ..examples.builders import scene_toml
+from ..export import export_mitsuba, export_radiance
+from ..scene import Scene
+from ..stats import JSONValue
+from .measure import peers_available, spawn
+from .metrics import max_abs, relative_errors, rms
+
+__all__ = ["Row", "Bench", "fmt", "markdown", "write_scene", "nishita_rows", "radiance_rows", "mitsuba_rows", "finest_row", "score"]
 
 
 @dataclasses.dataclass
@@ -27,12 +32,13 @@ class Row:
     cold: float | None
     warm: float | None
     peak_mib: float | None
-    lux: list = dataclasses.field(default_factory=list, repr=False)
+    lux: list[float] = dataclasses.field(default_factory=list, repr=False)
     rms: float | None = None
     max: float | None = None
     extra: dict = dataclasses.field(default_factory=dict)
 
     def public(self) -> dict:
+        """The row for bench.json: everything but the per-point values."""
         d = dataclasses.asdict(self)
         d.pop("lux")
         return d
@@ -65,11 +71,12 @@ class Bench:
 
     def table(self, title: str, rows: list[dict], keys: Sequence[str] | None = None) -> None:
         self.tables.append((title, rows, keys))
-        print(_markdown(title, rows, keys))
+        print(markdown(title, rows, keys))
         sys.stdout.flush()
 
 
-def _fmt(x: Any) -> str:
+def fmt(x: JSONValue) -> str:
+    """A table cell: 4 significant digits, - for None."""
     if x is None:
         return "-"
     if isinstance(x, bool):
@@ -83,7 +90,8 @@ def _fmt(x: Any) -> str:
     return str(x)
 
 
-def _markdown(title: str, rows: list[dict], keys: Sequence[str] | None = None) -> str:
+def markdown(title: str, rows: list[dict], keys: Sequence[str] | None = None) -> str:
+    """A titled Markdown table of `rows` (columns `keys`, default the first row's)."""
     lines = [f"\n## {title}\n"]
     if not rows:
         return "\n".join(lines + ["(nothing)"])
@@ -91,18 +99,19 @@ def _markdown(title: str, rows: list[dict], keys: Sequence[str] | None = None) -
     lines.append("| " + " | ".join(keys) + " |")
     lines.append("|" + "---|" * len(keys))
     for r in rows:
-        lines.append("| " + " | ".join(_fmt(r.get(k)) for k in keys) + " |")
+        lines.append("| " + " | ".join(fmt(r.get(k)) for k in keys) + " |")
     return "\n".join(lines)
 
 
-def _write_scene(bench: Bench, name: str, scene) -> str:
+def write_scene(bench: Bench, name: str, scene: Scene) -> str:
+    """`scene` as a file in the bench's work folder, for the workers."""
     path = os.path.join(bench.folder("scenes"), f"{name}.toml")
     with open(path, "w") as fh:
         fh.write(scene_toml(scene))
     return path
 
 
-def _nishita_rows(bench: Bench, problem: str, path: str, npoints: int, widths: Sequence[float | None],
+def nishita_rows(bench: Bench, problem: str, path: str, npoints: int, widths: Sequence[float | None],
                   default_methods: Sequence, x64_list: Sequence[bool] = (True, False), warm: int = 1,
                   pick: NDArray | None = None, f32_widths: Sequence[float | None] | None = None) -> list[Row]:
     """nishita-jax at each width ("auto"), and every method of `default_methods` at the default width."""
@@ -111,7 +120,7 @@ def _nishita_rows(bench: Bench, problem: str, path: str, npoints: int, widths: S
         for w in (widths if x64 or f32_widths is None else f32_widths):
             methods = list(default_methods) if w is None else ["auto"]
             try:
-                res = _spawn("nishita", {"scene": path, "width": w, "methods": methods, "warm": warm}, x64=x64)
+                res = spawn("nishita", {"scene": path, "width": w, "methods": methods, "warm": warm}, x64=x64)
             except InternalError as exc:
                 bench.say(f"  nishita-jax {problem} w={w}: {exc}")
                 continue
@@ -134,18 +143,17 @@ def _cold_then_warm(kind: str, req: dict, repeats: int, long_run: float, *, fres
     """A peer's first run in a fresh process (cold), then, unless it took `long_run` seconds,
     `repeats - 1` more in a second process (warm).  fresh_first: that process's own first
     run warms its imports (Mitsuba) and is dropped, so it runs one more."""
-    first = _spawn(kind, {**req, "repeats": 1})
+    first = spawn(kind, {**req, "repeats": 1})
     times = list(first["times"])
     if repeats > 1 and times[0] < long_run:
-        more = _spawn(kind, {**req, "repeats": repeats if fresh_first else repeats - 1})["times"]
+        more = spawn(kind, {**req, "repeats": repeats if fresh_first else repeats - 1})["times"]
         times += more[1:] if fresh_first else more
     return first, times
 
 
-def _radiance_rows(bench: Bench, problem: str, scene, npoints: int, ladder: Sequence[dict], repeats: int = 2,
-                   long_run: float = 60.0) -> list[Row]:
-    from ..export import export_radiance
-
+def radiance_rows(bench: Bench, problem: str, scene: Scene, npoints: int, ladder: Sequence[dict], repeats: int = 2,
+                  long_run: float = 60.0) -> list[Row]:
+    """Radiance at each setting of `ladder` on `scene`, each in fresh processes."""
     if not bench.peers.get("radiance"):
         bench.say(f"  {problem}: Radiance is not installed, skipped")
         return []
@@ -162,10 +170,9 @@ def _radiance_rows(bench: Bench, problem: str, scene, npoints: int, ladder: Sequ
     return rows
 
 
-def _mitsuba_rows(bench: Bench, problem: str, scene, npoints: int, ladder: Sequence[int], repeats: int = 2,
-                  long_run: float = 30.0) -> list[Row]:
-    from ..export import export_mitsuba
-
+def mitsuba_rows(bench: Bench, problem: str, scene: Scene, npoints: int, ladder: Sequence[int], repeats: int = 2,
+                 long_run: float = 30.0) -> list[Row]:
+    """Mitsuba at each sample count of `ladder` on `scene`, each in fresh processes."""
     if not bench.peers.get("mitsuba"):
         bench.say(f"  {problem}: Mitsuba 3 is not installed, skipped")
         return []
@@ -181,7 +188,7 @@ def _mitsuba_rows(bench: Bench, problem: str, scene, npoints: int, ladder: Seque
     return rows
 
 
-def _finest(rows: list[Row], system: str) -> Row | None:
+def finest_row(rows: list[Row], system: str) -> Row | None:
     """The most expensive setting of a system (by its warm, else cold, time)."""
     mine = [r for r in rows if r.system == system and r.lux]
     if system == "nishita-jax":
@@ -196,12 +203,13 @@ def _finest(rows: list[Row], system: str) -> Row | None:
                key=lambda r: r.extra["settings"]["ad"], default=None)
 
 
-def _score(bench: Bench, problem: str, rows: list[Row], reference: NDArray, mask: NDArray | None = None) -> None:
+def score(bench: Bench, problem: str, rows: list[Row], reference: NDArray, mask: NDArray | None = None) -> None:
+    """Each row's RMS and max relative error against `reference`; the rows join the bench's record."""
     for r in rows:
         v = np.asarray(r.lux, dtype=np.float64)
         ref = reference
         if mask is not None:
             v, ref = v[mask], ref[mask]
         rel = relative_errors(v, ref)
-        r.rms, r.max = _rms(rel), _max(rel)
+        r.rms, r.max = rms(rel), max_abs(rel)
     bench.rows.extend(rows)

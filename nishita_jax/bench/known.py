@@ -6,25 +6,31 @@ import time
 
 import numpy as np
 
-from ..pipeline import evaluate, prepare
+from ..examples import load_example
+from ..examples.builders import with_width
+from ..mesh import build_mesh
+from ..pipeline import Result, evaluate, prepare
+from ..scene import Scene
 from ..scenefile import scene_from_dict
-from .scenes import _example, _with_width
-from .measure import _peak_mib, _reset_peak
+from .measure import peak_mib, reset_peak
+
+__all__ = ["absorbed_flux", "energy_balance", "convergence_table", "sphere_scene", "sphere_table", "stage_table"]
 
 
-def absorbed_flux(result) -> float:
+def absorbed_flux(result: Result) -> float:
+    """Flux absorbed by every surface, sum (1 - rho) E dA over the mesh points, lm."""
     mesh = result.prepared.mesh
     rho = mesh.reflectance(result.scene.materials)
     return float(np.sum((1.0 - rho) * result.mesh_total * mesh.area))
 
 
 def energy_balance(widths=(0.8, 0.5, 0.35, 0.25, 0.18)) -> list[dict]:
-    scene = _example("closed-room")
+    scene = load_example("closed-room")
     emitted = sum(l.flux() for l in scene.lights)
     rows = []
     for w in widths:
         t0 = time.perf_counter()
-        r = evaluate(prepare(_with_width(scene, w)))
+        r = evaluate(prepare(with_width(scene, w)))
         a = absorbed_flux(r)
         rows.append({"width": w, "points": r.mesh_points, "absorbed_lm": a, "emitted_lm": emitted,
                      "rel_error": a / emitted - 1.0, "seconds": time.perf_counter() - t0})
@@ -32,13 +38,13 @@ def energy_balance(widths=(0.8, 0.5, 0.35, 0.25, 0.18)) -> list[dict]:
 
 
 def convergence_table(name: str, widths=(0.6, 0.4, 0.3, 0.2, 0.15), reference_width: float = 0.1) -> list[dict]:
-    scene = _example(name)
-    ref = evaluate(prepare(_with_width(scene, reference_width)))
+    scene = load_example(name)
+    ref = evaluate(prepare(with_width(scene, reference_width)))
     ceiling = np.array(["ceiling" in n for n in ref.sensor_names])
     rows = []
     for w in list(widths) + [None]:
         t0 = time.perf_counter()
-        r = evaluate(prepare(_with_width(scene, w) if w is not None else scene))
+        r = evaluate(prepare(with_width(scene, w) if w is not None else scene))
         secs = time.perf_counter() - t0
         rel = (r.target_total - ref.target_total) / np.maximum(ref.target_total, 1e-9 * ref.target_total.max())
         rows.append({
@@ -49,8 +55,9 @@ def convergence_table(name: str, widths=(0.6, 0.4, 0.3, 0.2, 0.15), reference_wi
     return rows
 
 
-def sphere_scene(subdivisions: int, radius: float = 2.0, rho: float = 0.8, intensity: float = 100.0, width: float | None = None):
-    import trimesh
+def sphere_scene(subdivisions: int, radius: float = 2.0, rho: float = 0.8, intensity: float = 100.0, width: float | None = None) -> Scene:
+    """An integrating sphere: the room an icosphere of `subdivisions`, a point source at its centre."""
+    import trimesh  # optional here, and slow to import
 
     ico = trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius)
     d = {
@@ -85,15 +92,13 @@ def sphere_table(subdivisions=(1, 2, 3), radius=2.0, rho=0.8, intensity=100.0) -
 
 
 def stage_table(targets=(1000, 5000, 20000)) -> list[dict]:
-    from ..mesh import build_mesh
-
-    scene = _example("computer-room")
+    scene = load_example("computer-room")
     base = build_mesh(scene)
     rows = []
     for n in targets:
         w = base.width * np.sqrt(base.n / n)
-        _reset_peak()
-        r = evaluate(prepare(_with_width(scene, float(w))))
+        reset_peak()
+        r = evaluate(prepare(with_width(scene, float(w))))
         rows.append({"target_points": n, "points": r.mesh_points, "form_factors": r.operator_kind, **{k: v for k, v in r.seconds.items()},
-                     "peak_mib": _peak_mib()})
+                     "peak_mib": peak_mib()})
     return rows

@@ -8,16 +8,16 @@ import math
 import os
 import platform
 import subprocess
-from typing import Any
 
-import numpy as np
+from ..stats import plain
+from .core import Bench, markdown
+from .measure import load_average
 
-from .measure import _load
-from .core import Bench, _markdown
+__all__ = ["write_outputs"]
 
 
 def _plot(bench: Bench) -> str | None:
-    try:
+    try:  # optional, and slow to import
         import matplotlib
         import matplotlib.ticker
 
@@ -91,47 +91,31 @@ def write_outputs(bench: Bench, started: str, load_before: list[float], final: b
                           _peer_table(bench), None))
     plot = _plot(bench)
     lines = [f"# nishita-jax bench{' (quick)' if bench.quick else ''}", "",
-             f"Started {started}; load average before {load_before}, after {_load()}; {os.cpu_count()} CPUs; {_versions()}.", ""]
+             f"Started {started}; load average before {load_before}, after {load_average()}; {os.cpu_count()} CPUs; {_versions()}.", ""]
     for name, ref in bench.references.items():
         lines.append(f"* **{name}** ({ref.get('scene')}, {ref.get('points')} points): reference = {ref.get('reference')}; "
                      + "; ".join(f"{k} {v:.3%}" for k, v in ref.get("spread", {}).items()))
         if ref.get("flux_balance"):
-            lines.append(_markdown(f"{name}: flux balance of nishita-jax (exact: 0)", ref["flux_balance"]))
+            lines.append(markdown(f"{name}: flux balance of nishita-jax (exact: 0)", ref["flux_balance"]))
         if ref.get("shipped_scene_mismatch"):
             lines.append("  * shipped scene (not peer-compatible): " + "; ".join(f"{k} {v:+.2%}" for k, v in ref["shipped_scene_mismatch"].items()))
     for title, rows, keys in tables:
-        lines.append(_markdown(title, rows, keys))
+        lines.append(markdown(title, rows, keys))
     if bench.targets:
-        lines.append(_markdown("Targets of the issue", bench.targets, ["workload", "target", "met", "numbers"]))
+        lines.append(markdown("Targets of the issue", bench.targets, ["workload", "target", "met", "numbers"]))
     if bench.notes:
         lines += ["", "## Notes", ""] + [f"* {n}" for n in bench.notes]
     if plot:
         lines += ["", f"![time against error]({os.path.basename(plot)})"]
     with open(os.path.join(bench.out, "bench.md"), "w") as fh:
         fh.write("\n".join(lines) + "\n")
-    data = {"started": started, "load_before": load_before, "load_after": _load(), "quick": bench.quick, "versions": _versions(),
+    data = {"started": started, "load_before": load_before, "load_after": load_average(), "quick": bench.quick, "versions": _versions(),
             "points": [r.public() for r in bench.rows], "references": bench.references, "workloads": bench.workloads,
             "targets": bench.targets, "notes": bench.notes, "tables": [{"title": t, "rows": r} for t, r, _ in tables]}
     with open(os.path.join(bench.out, "bench.json"), "w") as fh:
-        json.dump(_finite(data), fh, indent=1)
+        # JSON has no NaN or infinity: null in their place
+        json.dump(plain(data, nonfinite="null"), fh, indent=1)
     if final:
         if bench.rows:
-            print(_markdown(tables[0][0], tables[0][1]))
+            print(markdown(tables[0][0], tables[0][1]))
         print(f"\nwrote {os.path.join(bench.out, 'bench.md')}, bench.json" + (", bench.png" if plot else " (no plot)"))
-
-
-def _finite(x: Any) -> Any:
-    """JSON has no NaN or infinity: None in their place."""
-    if isinstance(x, dict):
-        return {str(k): _finite(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_finite(v) for v in x]
-    if isinstance(x, (np.floating, float)):
-        return float(x) if math.isfinite(float(x)) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.ndarray):
-        return _finite(x.tolist())
-    if isinstance(x, np.bool_):
-        return bool(x)
-    return x

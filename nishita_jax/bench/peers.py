@@ -4,30 +4,36 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from typing import Any, Sequence
+from typing import Sequence
 
 import numpy as np
 
 from .._types import NDArray
+from ..examples import load_example
+from ..examples.builders import peer_compatible, with_centroid_sensors
+from ..export import export_mitsuba, export_radiance, sensor_targets
 from ..pipeline import evaluate, prepare
-from .errors import _rms, median_reference, relative_errors, sphere_reference
-from .scenes import _example, peer_compatible, with_centroid_sensors
-from .measure import _load, _spawn
+from ..scene import Scene
+from ..stats import JSONValue
+from .core import Bench, Row, finest_row, mitsuba_rows, nishita_rows, radiance_rows, score, write_scene
 from .known import absorbed_flux
-from .core import Bench, Row, _finest, _mitsuba_rows, _nishita_rows, _radiance_rows, _score, _write_scene
+from .measure import load_average, spawn
+from .metrics import median_reference, relative_errors, rms, sphere_reference
+
+__all__ = ["suite_peers"]
 
 
-def _peer_scenes(quick: bool) -> list[tuple[str, Any, tuple[str, ...], str]]:
+def _peer_scenes(quick: bool) -> list[tuple[str, Scene, tuple[str, ...], str]]:
     """(problem name, scene to compare on, sensors left out, what was changed) of the peers suite."""
     out = []
     if not quick:
-        closed = _example("closed-room")
+        closed = load_example("closed-room")
         out.append(("closed-room", closed, (), "as shipped: 3 sensors and the 8 x 6 workplane grid"))
-        sphere = with_centroid_sensors(_example("integrating-sphere"), every=8)
+        sphere = with_centroid_sensors(load_example("integrating-sphere"), every=8)
         out.append(("integrating-sphere", sphere, (), "as shipped, plus a sensor at the centroid of every 8th face"))
     names = ("computer-room",) if quick else ("computer-room", "computer-room-day")
     for name in names:
-        shipped = _example(name)
+        shipped = load_example(name)
         scene, dropped = peer_compatible(dataclasses.replace(shipped, grids=(), camera=None))
         out.append((name, scene, dropped, "peer-compatible copy (sources lying on faces moved 1e-4 of the scene off them, "
                     "black behind), its sensors only" + (f"; left out: {', '.join(dropped)}" if dropped else "")))
@@ -50,29 +56,28 @@ def _ladders(quick: bool, problem: str) -> dict:
 
 
 def suite_peers(bench: Bench, only: Sequence[str] | None = None) -> None:
-    from ..export import sensor_targets
-
+    """nishita-jax, Radiance and Mitsuba 3 on the peers' scenes (`only`: these problems), scored against the reference."""
     for problem, scene, dropped, how in _peer_scenes(bench.quick):
         if only is not None and problem not in only:
             continue
         if problem in bench.references:
             continue
-        print(f"\n# peers: {problem} (load {_load()})")
+        print(f"\n# peers: {problem} (load {load_average()})")
         lad = _ladders(bench.quick, problem)
-        path = _write_scene(bench, problem, scene)
+        path = write_scene(bench, problem, scene)
         n = len(sensor_targets(scene)[0])
-        rows = _nishita_rows(bench, problem, path, n, lad["widths"], lad["methods"], lad["x64"], f32_widths=lad.get("f32_widths"))
-        rows += _radiance_rows(bench, problem, scene, n, lad["radiance"], repeats=1 if bench.quick else 2)
-        rows += _mitsuba_rows(bench, problem, scene, n, lad["mitsuba"], repeats=1 if bench.quick else 2)
-        info: dict[str, Any] = {"scene": how, "points": n}
+        rows = nishita_rows(bench, problem, path, n, lad["widths"], lad["methods"], lad["x64"], f32_widths=lad.get("f32_widths"))
+        rows += radiance_rows(bench, problem, scene, n, lad["radiance"], repeats=1 if bench.quick else 2)
+        rows += mitsuba_rows(bench, problem, scene, n, lad["mitsuba"], repeats=1 if bench.quick else 2)
+        info: dict[str, JSONValue] = {"scene": how, "points": n}
         if problem == "integrating-sphere":
             ref, kind = sphere_reference(scene)
             info["reference"] = kind
-            finest = {s: _finest(rows, s) for s in ("nishita-jax", "Radiance", "Mitsuba")}
-            info["spread"] = {f"{s} finest ({r.settings}) vs closed form (RMS)": _rms(relative_errors(r.lux, ref))
+            finest = {s: finest_row(rows, s) for s in ("nishita-jax", "Radiance", "Mitsuba")}
+            info["spread"] = {f"{s} finest ({r.settings}) vs closed form (RMS)": rms(relative_errors(r.lux, ref))
                               for s, r in finest.items() if r is not None}
         else:
-            finest = {s: _finest(rows, s) for s in ("nishita-jax", "Radiance", "Mitsuba")}
+            finest = {s: finest_row(rows, s) for s in ("nishita-jax", "Radiance", "Mitsuba")}
             finest = {s: r for s, r in finest.items() if r is not None}
             if len(finest) < 2:
                 nj = finest.get("nishita-jax")
@@ -88,7 +93,7 @@ def suite_peers(bench: Bench, only: Sequence[str] | None = None) -> None:
             info["flux_balance"] = _flux_balance_rows(scene, [r for r in rows if r.system == "nishita-jax" and r.extra.get("method") == "auto"])
         if problem.startswith("computer-room") and not bench.quick:
             info["shipped_scene_mismatch"] = _shipped_mismatch(bench, problem, scene, ref)
-        _score(bench, problem, rows, ref)
+        score(bench, problem, rows, ref)
         info["lux"] = ref.tolist()
         bench.references[problem] = info
         print(f"  reference: {info['reference']}")
@@ -98,7 +103,7 @@ def suite_peers(bench: Bench, only: Sequence[str] | None = None) -> None:
             print(f"  left out: {', '.join(dropped)}")
 
 
-def _flux_balance_rows(scene, rows: list[Row]) -> list[dict]:
+def _flux_balance_rows(scene: Scene, rows: list[Row]) -> list[dict]:
     """Absorbed over emitted flux at each width of the closed room (exact: 1), in-process."""
     emitted = sum(l.flux() for l in scene.lights)
     out = []
@@ -113,23 +118,21 @@ def _flux_balance_rows(scene, rows: list[Row]) -> list[dict]:
     return out
 
 
-def _shipped_mismatch(bench: Bench, problem: str, compat, reference: NDArray) -> dict:
+def _shipped_mismatch(bench: Bench, problem: str, compat: Scene, reference: NDArray) -> dict:
     """How far the peers are from nishita-jax on the shipped scene (no peer_compatible change)."""
-    from ..export import export_mitsuba, export_radiance, sensor_targets
-
-    shipped = dataclasses.replace(_example(problem), grids=(), camera=None)
+    shipped = dataclasses.replace(load_example(problem), grids=(), camera=None)
     names = sensor_targets(shipped)[0]
     keep = np.array([nm in set(sensor_targets(compat)[0]) for nm in names])
     nj = evaluate(prepare(shipped, width=0.15)).sensor_total
-    out = {"nishita-jax w=0.15 on the shipped scene vs the compatible reference (RMS)": _rms(relative_errors(nj[keep], reference))}
+    out = {"nishita-jax w=0.15 on the shipped scene vs the compatible reference (RMS)": rms(relative_errors(nj[keep], reference))}
     if bench.peers.get("radiance"):
         folder = bench.folder("radiance", problem + "-shipped")
         export_radiance(shipped, folder)
-        lux = np.asarray(_spawn("radiance", {"folder": folder, "settings": {"ab": 8, "ad": 1024, "aa": 0}})["lux"])
+        lux = np.asarray(spawn("radiance", {"folder": folder, "settings": {"ab": 8, "ad": 1024, "aa": 0}})["lux"])
         out["Radiance -ad 1024 on the shipped scene vs nishita-jax (mean rel)"] = float(np.mean(relative_errors(lux, nj)))
     if bench.peers.get("mitsuba"):
         xml = os.path.join(bench.folder("mitsuba", problem + "-shipped"), "scene.xml")
         export_mitsuba(shipped, xml)
-        lux = np.asarray(_spawn("mitsuba", {"xml": xml, "spp": 65536})["lux"])
+        lux = np.asarray(spawn("mitsuba", {"xml": xml, "spp": 65536})["lux"])
         out["Mitsuba spp 65536 on the shipped scene vs nishita-jax (mean rel)"] = float(np.mean(relative_errors(lux, nj)))
     return out

@@ -6,27 +6,40 @@ import os
 import shutil
 import tempfile
 import time
-from typing import Any, Callable
+from functools import partial
+from typing import Callable
 
 import numpy as np
 
 from .._types import Float, NDArray
-from ..pipeline import evaluate, prepare
+from ..direct import illuminance
+from ..examples import load_example
+from ..examples.builders import closed_room_scene, coincident_boxes, coincident_desk, scene_toml, with_width
+from ..geometry import plane_basis, polygon_normal
+from ..pipeline import Method, Result, evaluate, prepare
+from ..scene import AreaLight, Scene
 from ..scenefile import scene_from_dict, scene_to_dict
-from .errors import _max, relative_errors
-from .scenes import _example, _with_width, closed_room_scene, scene_toml
-from .measure import _load, _method, _spawn
-from .known import absorbed_flux
+from ..solve import LinearSolve, Series
+from ..stats import JSONValue
 from .core import Bench
+from .known import absorbed_flux
+from .measure import load_average, method_of, spawn
+from .metrics import max_abs, relative_errors
+
+__all__ = ["suite_skips", "suite_stress", "stress_cases", "stress_flux_balance", "hemisphere_direct", "edge_scene_pair",
+           "EDGE_SENSORS", "grazing_cases", "grazing_errors"]
+
+#: one stress case's figures: quantity -> value
+Figures = dict[str, JSONValue]
 
 
 def suite_skips(bench: Bench) -> None:
     """What each stage skipped and what that saved, per shipped scene."""
-    print(f"\n# skips (load {_load()})")
+    print(f"\n# skips (load {load_average()})")
     names = ("computer-room",) if bench.quick else ("computer-room", "computer-room-day", "closed-room", "integrating-sphere", "empty-room")
     rows = []
     for name in names:
-        scene = _example(name)
+        scene = load_example(name)
         prepared = prepare(scene)
         r = evaluate(prepared)  # compiles
         t_eval = []
@@ -40,7 +53,7 @@ def suite_skips(bench: Bench) -> None:
         pairs = vis.get("pairs_total") or 0
         tested = vis.get("pairs_tested") or 0
         t_prep = sum(prepared.seconds.values())
-        max_b = getattr(_method("auto", scene), "max_bounces", None)
+        max_b = getattr(method_of("auto", scene), "max_bounces", None)
         rows.append({
             "scene": name,
             "faces without points (dark+covered / all)": f"{len(mesh.get('faces_dark', []))}+{len(mesh.get('faces_covered', []))} / {mesh.get('global_faces')}",
@@ -62,7 +75,7 @@ def suite_skips(bench: Bench) -> None:
 # ----------------------------------------------------------------------------- stress
 
 
-def stress_flux_balance(scene, method=None, width: float | None = None) -> tuple[Any, float]:
+def stress_flux_balance(scene: Scene, method: Method | None = None, width: float | None = None) -> tuple[Result, float]:
     """(result, absorbed / emitted - 1) of a closed scene: 0 for the exact interreflection."""
     r = evaluate(prepare(scene, width=width), method=method)
     return r, absorbed_flux(r) / sum(l.flux() for l in scene.lights) - 1.0
@@ -77,8 +90,6 @@ def hemisphere_direct(light_vertices: Float[NDArray, "m 3"], luminance: float, p
     horizon clipping, bounded even where the point touches the source.  Its error is that
     of the hit indicator's edge, about 1/n.
     """
-    from ..geometry import plane_basis, polygon_normal
-
     v = np.asarray(light_vertices, dtype=np.float64)
     ns = polygon_normal(v)
     uu = (np.arange(n) + 0.5) / n
@@ -103,134 +114,122 @@ def hemisphere_direct(light_vertices: Float[NDArray, "m 3"], luminance: float, p
     return out
 
 
-def stress_cases(quick: bool = False) -> list[tuple[str, Callable[[], dict]]]:
+def stress_cases(quick: bool = False) -> list[tuple[str, Callable[[], Figures]]]:
     """The stress checks as (name, function -> {quantity: value}); tests/test_stress.py pins the fast ones.
 
     Every case uses the closed room of `closed_room_scene` (4 x 3 x 2.5 m,
     reflectance 0.5, one point source) or a variation of it, so that its
     flux balance (absorbed = emitted) is an exact check of the interreflection.
     """
-    from ..solve import LinearSolve, Series
-
     w = 0.5 if quick else 0.25
-
-    def high_rho() -> dict:
-        out = {}
-        for rho in (0.9, 0.99, 0.999):
-            scene = closed_room_scene(rho=rho)
-            p = prepare(scene, width=w)
-            emitted = sum(l.flux() for l in scene.lights)
-            for name, method in (("auto", Series(rtol=1e-3)), ("solve", LinearSolve())):
-                r = evaluate(p, method=method)
-                out[f"rho {rho} {name}: result, bounces"] = f"{r.result_code}, {r.bounces}"
-                out[f"rho {rho} {name}: absorbed/emitted - 1"] = absorbed_flux(r) / emitted - 1.0
-        return out
-
-    def scale() -> dict:
-        base = evaluate(prepare(closed_room_scene(width=w)))
-        diag = float(np.linalg.norm([4.0, 3.0, 2.5]))
-        out = {}
-        for across in (1e-3, 1.0, 1e3):
-            s = across / diag
-            r = evaluate(prepare(closed_room_scene(width=w, scale=s)))
-            out[f"{across:g} m across: max |s^2 E(s) / E - 1|"] = _max(relative_errors(r.target_total * s * s, base.target_total))
-        return out
-
-    def float32() -> dict:
-        out = {}
-        for label, scene in (("closed room", closed_room_scene(width=w)),
-                             ("computer room", _with_width(_example("computer-room"), 0.6 if quick else 0.3))):
-            path = os.path.join(tempfile.mkdtemp(prefix="nj-stress-"), "scene.toml")
-            with open(path, "w") as fh:
-                fh.write(scene_toml(scene))
-            a = _spawn("nishita", {"scene": path, "width": None, "methods": ["auto"], "warm": 0}, x64=False)
-            b = _spawn("nishita", {"scene": path, "width": None, "methods": ["auto"], "warm": 0}, x64=True)
-            out[f"{label}: max |E32 / E64 - 1|"] = _max(relative_errors(a["rows"][0]["lux"], b["rows"][0]["lux"]))
-            shutil.rmtree(os.path.dirname(path), ignore_errors=True)
-        return out
-
-    def edges() -> dict:
-        r, far = edge_scene_pair(w)
-        return {f"{name}: |E / E(1e-6 m away) - 1|": float(abs(a / b - 1.0)) for name, a, b in zip(r, far[0], far[1])}
-
-    def coincident() -> dict:
-        out = {}
-        for label, make, gaps in (("desk", coincident_desk, (0.0, 1e-6, 1e-3)), ("two solids", coincident_boxes, (0.0, 1e-9, 1e-6))):
-            base = None
-            for gap in gaps:
-                r, bal = stress_flux_balance(make(gap), width=w)
-                base = r.sensor_total if base is None else base
-                out[f"{label} {gap:g} m apart: max |E / E(touching) - 1|"] = _max(relative_errors(r.sensor_total, base))
-                out[f"{label} {gap:g} m apart: absorbed/emitted - 1"] = bal
-        return out
-
-    def sliver() -> dict:
-        out = {}
-        for thick in (1e-3, 1e-2):
-            fin = [{"name": "fin", "min": [0.5, 1.5, 0.0], "max": [5.5, 1.5 + thick, 0.72], "material": "uniform"}]
-            extra = [{"name": "by the fin", "position": [3.0, 1.4, 0.0], "normal": [0, 0, 1]}]
-            r, bal = stress_flux_balance(closed_room_scene(size=(6.0, 4.0, 2.5), light=(3.0, 1.0, 2.0), solid=fin, sensor=extra), width=w)
-            out[f"5 m x {thick * 1e3:g} mm fin: absorbed/emitted - 1"] = bal
-            out[f"5 m x {thick * 1e3:g} mm fin: sensors"] = r.sensor_total.tolist()
-        return out
-
-    def grazing() -> dict:
-        out = grazing_errors(n=500 if quick else 2000)
-        for label, light, share in (
-                ("panel standing on the floor", {"type": "area", "vertices": [[1.0, 1.0, 0.0], [1.0, 2.0, 0.0], [1.0, 2.0, 1.0], [1.0, 1.0, 1.0]],
-                                                 "luminance": 1000.0}, 1.0),
-                ("tube lying in the ceiling's plane", {"type": "linear", "start": [1.0, 1.5, 2.5], "end": [3.0, 1.5, 2.5], "intensity": 100.0}, 0.5)):
-            d = scene_to_dict(closed_room_scene())
-            d["light"] = [light]
-            scene = scene_from_dict(d)
-            r = evaluate(prepare(scene, width=w))
-            out[f"{label} in the room: finite"] = bool(np.all(np.isfinite(r.mesh_total)))
-            # the tube lies in the ceiling: only the half of its flux that goes down enters the room
-            out[f"{label} in the room: absorbed / flux into the room - 1"] = absorbed_flux(r) / (share * sum(l.flux() for l in scene.lights)) - 1.0
-        return out
-
-    def hair() -> dict:
-        out = {}
-        L = float(np.linalg.norm([4.0, 3.0, 2.5]))
-        for d in (1e-7 * L, 1e-3 * L, 0.1 * L):
-            scene = closed_room_scene(light=(2.0, 1.5, 2.5 - d), sensor=[{"name": "under the source", "position": [2.0, 1.5, 2.5], "normal": [0, 0, -1]}])
-            r, bal = stress_flux_balance(scene, width=w)
-            exact = 500.0 / d**2
-            out[f"point source {d / L:g} L from the ceiling: direct under it / (I/d^2) - 1"] = float(r.sensor_direct[-1] / exact - 1.0)
-            out[f"point source {d / L:g} L from the ceiling: absorbed/emitted - 1"] = bal
-        for d in (1e-7 * L, 1e-3 * L):
-            panel = [[1.5, 1.0, 2.5 - d], [2.5, 1.0, 2.5 - d], [2.5, 2.0, 2.5 - d], [1.5, 2.0, 2.5 - d]]  # CCW from above: emits up
-            scene = closed_room_scene(light=(2.0, 1.5, 1.0), intensity=1e-9,
-                                      sensor=[{"name": "ceiling over the panel", "position": [2.0, 1.5, 2.5], "normal": [0, 0, -1]}])
-            d_scene = scene_to_dict(scene)
-            d_scene["light"] = [{"type": "area", "vertices": panel, "luminance": 1000.0}]
-            r, bal = stress_flux_balance(scene_from_dict(d_scene), width=w)
-            out[f"panel {d / L:g} L under the ceiling, facing it: E / (pi L) - 1 at its centre"] = float(r.sensor_direct[-1] / (np.pi * 1000.0) - 1.0)
-            out[f"panel {d / L:g} L under the ceiling, facing it: absorbed/emitted - 1"] = bal
-        return out
-
-    return [("reflectance up to 0.999", high_rho), ("1 mm to 1 km", scale), ("float32 against float64", float32),
-            ("sensors on edges and corners", edges), ("nearly coincident faces", coincident), ("slivers", sliver),
-            ("sources grazing a face or cutting its plane", grazing), ("a source a hair's breadth from a face", hair)]
+    return [("reflectance up to 0.999", partial(_case_high_rho, w)), ("1 mm to 1 km", partial(_case_scale, w)),
+            ("float32 against float64", partial(_case_float32, w, quick)), ("sensors on edges and corners", partial(_case_edges, w)),
+            ("nearly coincident faces", partial(_case_coincident, w)), ("slivers", partial(_case_sliver, w)),
+            ("sources grazing a face or cutting its plane", partial(_case_grazing, w, quick)),
+            ("a source a hair's breadth from a face", partial(_case_hair, w))]
 
 
-def coincident_desk(gap: float):
-    """The closed room with a desk `gap` metres above the floor, sensors round its foot and on its top."""
-    desk = [{"name": "desk", "min": [0.5, 1.8, gap], "max": [1.7, 2.6, 0.72], "material": "uniform"}]
-    sensors = [{"name": "floor by the desk", "position": [1.1, 1.7, 0.0], "normal": [0, 0, 1]},
-               {"name": "desk top", "position": [1.1, 2.2, 0.72], "normal": [0, 0, 1]},
-               {"name": "desk side", "position": [1.7, 2.2, 0.3], "normal": [1, 0, 0]}]
-    return closed_room_scene(solid=desk, sensor=sensors)
+def _case_high_rho(w: float) -> Figures:
+    out: Figures = {}
+    for rho in (0.9, 0.99, 0.999):
+        scene = closed_room_scene(rho=rho)
+        p = prepare(scene, width=w)
+        emitted = sum(l.flux() for l in scene.lights)
+        for name, method in (("auto", Series(rtol=1e-3)), ("solve", LinearSolve())):
+            r = evaluate(p, method=method)
+            out[f"rho {rho} {name}: result, bounces"] = f"{r.result_code}, {r.bounces}"
+            out[f"rho {rho} {name}: absorbed/emitted - 1"] = absorbed_flux(r) / emitted - 1.0
+    return out
 
 
-def coincident_boxes(gap: float):
-    """The closed room with two 1 m boxes side by side, `gap` metres apart, sensors round the gap."""
-    boxes = [{"name": "a", "min": [0.5, 1.8, 0.0], "max": [1.5, 2.8, 1.0], "material": "uniform"},
-             {"name": "b", "min": [1.5 + gap, 1.8, 0.0], "max": [2.5, 2.8, 1.0], "material": "uniform"}]
-    sensors = [{"name": "floor in front of the gap", "position": [1.5, 1.75, 0.0], "normal": [0, 0, 1]},
-               {"name": "top of a by the gap", "position": [1.45, 2.3, 1.0], "normal": [0, 0, 1]},
-               {"name": "top of b by the gap", "position": [1.55, 2.3, 1.0], "normal": [0, 0, 1]}]
-    return closed_room_scene(solid=boxes, sensor=sensors)
+def _case_scale(w: float) -> Figures:
+    base = evaluate(prepare(closed_room_scene(width=w)))
+    diag = float(np.linalg.norm([4.0, 3.0, 2.5]))
+    out: Figures = {}
+    for across in (1e-3, 1.0, 1e3):
+        s = across / diag
+        r = evaluate(prepare(closed_room_scene(width=w, scale=s)))
+        out[f"{across:g} m across: max |s^2 E(s) / E - 1|"] = max_abs(relative_errors(r.target_total * s * s, base.target_total))
+    return out
+
+
+def _case_float32(w: float, quick: bool) -> Figures:
+    out: Figures = {}
+    for label, scene in (("closed room", closed_room_scene(width=w)),
+                         ("computer room", with_width(load_example("computer-room"), 0.6 if quick else 0.3))):
+        path = os.path.join(tempfile.mkdtemp(prefix="nj-stress-"), "scene.toml")
+        with open(path, "w") as fh:
+            fh.write(scene_toml(scene))
+        a = spawn("nishita", {"scene": path, "width": None, "methods": ["auto"], "warm": 0}, x64=False)
+        b = spawn("nishita", {"scene": path, "width": None, "methods": ["auto"], "warm": 0}, x64=True)
+        out[f"{label}: max |E32 / E64 - 1|"] = max_abs(relative_errors(a["rows"][0]["lux"], b["rows"][0]["lux"]))
+        shutil.rmtree(os.path.dirname(path), ignore_errors=True)
+    return out
+
+
+def _case_edges(w: float) -> Figures:
+    r, far = edge_scene_pair(w)
+    return {f"{name}: |E / E(1e-6 m away) - 1|": float(abs(a / b - 1.0)) for name, a, b in zip(r, far[0], far[1])}
+
+
+def _case_coincident(w: float) -> Figures:
+    out: Figures = {}
+    for label, make, gaps in (("desk", coincident_desk, (0.0, 1e-6, 1e-3)), ("two solids", coincident_boxes, (0.0, 1e-9, 1e-6))):
+        base = None
+        for gap in gaps:
+            r, bal = stress_flux_balance(make(gap), width=w)
+            base = r.sensor_total if base is None else base
+            out[f"{label} {gap:g} m apart: max |E / E(touching) - 1|"] = max_abs(relative_errors(r.sensor_total, base))
+            out[f"{label} {gap:g} m apart: absorbed/emitted - 1"] = bal
+    return out
+
+
+def _case_sliver(w: float) -> Figures:
+    out: Figures = {}
+    for thick in (1e-3, 1e-2):
+        fin = [{"name": "fin", "min": [0.5, 1.5, 0.0], "max": [5.5, 1.5 + thick, 0.72], "material": "uniform"}]
+        extra = [{"name": "by the fin", "position": [3.0, 1.4, 0.0], "normal": [0, 0, 1]}]
+        r, bal = stress_flux_balance(closed_room_scene(size=(6.0, 4.0, 2.5), light=(3.0, 1.0, 2.0), solid=fin, sensor=extra), width=w)
+        out[f"5 m x {thick * 1e3:g} mm fin: absorbed/emitted - 1"] = bal
+        out[f"5 m x {thick * 1e3:g} mm fin: sensors"] = r.sensor_total.tolist()
+    return out
+
+
+def _case_grazing(w: float, quick: bool) -> Figures:
+    out: Figures = grazing_errors(n=500 if quick else 2000)
+    for label, light, share in (
+            ("panel standing on the floor", {"type": "area", "vertices": [[1.0, 1.0, 0.0], [1.0, 2.0, 0.0], [1.0, 2.0, 1.0], [1.0, 1.0, 1.0]],
+                                             "luminance": 1000.0}, 1.0),
+            ("tube lying in the ceiling's plane", {"type": "linear", "start": [1.0, 1.5, 2.5], "end": [3.0, 1.5, 2.5], "intensity": 100.0}, 0.5)):
+        d = scene_to_dict(closed_room_scene())
+        d["light"] = [light]
+        scene = scene_from_dict(d)
+        r = evaluate(prepare(scene, width=w))
+        out[f"{label} in the room: finite"] = bool(np.all(np.isfinite(r.mesh_total)))
+        # the tube lies in the ceiling: only the half of its flux that goes down enters the room
+        out[f"{label} in the room: absorbed / flux into the room - 1"] = absorbed_flux(r) / (share * sum(l.flux() for l in scene.lights)) - 1.0
+    return out
+
+
+def _case_hair(w: float) -> Figures:
+    out: Figures = {}
+    L = float(np.linalg.norm([4.0, 3.0, 2.5]))
+    for d in (1e-7 * L, 1e-3 * L, 0.1 * L):
+        scene = closed_room_scene(light=(2.0, 1.5, 2.5 - d), sensor=[{"name": "under the source", "position": [2.0, 1.5, 2.5], "normal": [0, 0, -1]}])
+        r, bal = stress_flux_balance(scene, width=w)
+        exact = 500.0 / d**2
+        out[f"point source {d / L:g} L from the ceiling: direct under it / (I/d^2) - 1"] = float(r.sensor_direct[-1] / exact - 1.0)
+        out[f"point source {d / L:g} L from the ceiling: absorbed/emitted - 1"] = bal
+    for d in (1e-7 * L, 1e-3 * L):
+        panel = [[1.5, 1.0, 2.5 - d], [2.5, 1.0, 2.5 - d], [2.5, 2.0, 2.5 - d], [1.5, 2.0, 2.5 - d]]  # CCW from above: emits up
+        scene = closed_room_scene(light=(2.0, 1.5, 1.0), intensity=1e-9,
+                                  sensor=[{"name": "ceiling over the panel", "position": [2.0, 1.5, 2.5], "normal": [0, 0, -1]}])
+        d_scene = scene_to_dict(scene)
+        d_scene["light"] = [{"type": "area", "vertices": panel, "luminance": 1000.0}]
+        r, bal = stress_flux_balance(scene_from_dict(d_scene), width=w)
+        out[f"panel {d / L:g} L under the ceiling, facing it: E / (pi L) - 1 at its centre"] = float(r.sensor_direct[-1] / (np.pi * 1000.0) - 1.0)
+        out[f"panel {d / L:g} L under the ceiling, facing it: absorbed/emitted - 1"] = bal
+    return out
 
 
 #: sensors of `edge_scene_pair`: (name, position on an edge or corner, normal, direction to step 1e-6 m inside the face)
@@ -262,7 +261,7 @@ def edge_scene_pair(width: float = 0.5, step: float = 1e-6) -> tuple[list[str], 
 
 
 #: (name, polygon source, luminance, receiver points, normals) of `grazing_errors`
-def _grazing_cases() -> list[tuple[str, NDArray, NDArray, NDArray]]:
+def grazing_cases() -> list[tuple[str, NDArray, NDArray, NDArray]]:
     cases = []
     # a vertical panel standing on the floor, emitting along it (+x): the floor sees it edge-on at its foot
     panel = np.array([[1.0, 1.0, 0.0], [1.0, 2.0, 0.0], [1.0, 2.0, 1.0], [1.0, 1.0, 1.0]])
@@ -279,13 +278,10 @@ def _grazing_cases() -> list[tuple[str, NDArray, NDArray, NDArray]]:
     return cases
 
 
-def grazing_errors(n: int = 1000) -> dict:
+def grazing_errors(n: int = 1000) -> Figures:
     """Exact unshadowed direct light of grazing and plane-cutting sources against `hemisphere_direct`."""
-    from ..direct import illuminance
-    from ..scene import AreaLight
-
-    out = {}
-    for name, v, pts, nrm in _grazing_cases():
+    out: Figures = {}
+    for name, v, pts, nrm in grazing_cases():
         light = AreaLight(v, 1000.0)
         exact = np.asarray(illuminance(light, pts, nrm), dtype=np.float64)
         quad = hemisphere_direct(v, 1000.0, pts, nrm, n=n)
@@ -297,7 +293,7 @@ def grazing_errors(n: int = 1000) -> dict:
 
 
 def suite_stress(bench: Bench) -> None:
-    print(f"\n# stress (load {_load()})")
+    print(f"\n# stress (load {load_average()})")
     rows = []
     for name, fn in stress_cases(bench.quick):
         t0 = time.perf_counter()

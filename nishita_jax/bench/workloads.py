@@ -11,17 +11,25 @@ import subprocess
 import sys
 import tempfile
 import time
-from typing import Any, Sequence
+from typing import Sequence
 
 import numpy as np
 
-from ..errors import InternalError
 from .._types import NDArray
-from .errors import _max, _rms, median_reference, relative_errors, setting_for_error, time_at_error
-from .scenes import _behind_sources, _example, _inside_solids, peer_compatible, points_scene, surface_grid_scene
-from .measure import _llvm_env, _load, _mitsuba_image_variant, _spawn
-from .core import Bench, Row, _finest, _fmt, _mitsuba_rows, _nishita_rows, _radiance_rows, _score, _write_scene
+from ..errors import InternalError
+from ..examples import load_example
+from ..examples.builders import behind_sources, inside_solids, peer_compatible, points_scene, surface_grid_scene
+from ..export import export_mitsuba, export_radiance, run_mitsuba, run_radiance, sensor_targets
+from ..mesh import default_width
+from ..render import camera_rays, cast_rays
+from ..scene import Scene
+from ..stats import JSONValue
+from .core import Bench, Row, finest_row, fmt, mitsuba_rows, nishita_rows, radiance_rows, score, write_scene
+from .measure import llvm_env, load_average, mitsuba_image_variant, spawn
+from .metrics import max_abs, median_reference, relative_errors, rms, setting_for_error, time_at_error
 from .peers import suite_peers
+
+__all__ = ["suite_w1", "suite_w2", "suite_w3", "suite_w4"]
 
 
 def _system_points(bench: Bench, problem: str, system: str, time_key: str = "cold") -> list[tuple[float, float]]:
@@ -50,16 +58,16 @@ def suite_w1(bench: Bench) -> None:
     if ref is None:
         bench.say("W1: no reference for the computer room")
         return
-    print(f"\n# W1 meter readings (load {_load()})")
-    compat, _ = peer_compatible(dataclasses.replace(_example("computer-room"), grids=(), camera=None))
-    path = _write_scene(bench, "w1-computer-room", compat)
+    print(f"\n# W1 meter readings (load {load_average()})")
+    compat, _ = peer_compatible(dataclasses.replace(load_example("computer-room"), grids=(), camera=None))
+    path = write_scene(bench, "w1-computer-room", compat)
     out_json = os.path.join(bench.folder("w1"), "solve.json")
     repeats = 1 if bench.quick else 3
 
     def cli(cache: str) -> tuple[float, dict]:
         t0 = time.perf_counter()
         proc = subprocess.run([sys.executable, "-m", "nishita_jax.cli", "solve", path, "--json", out_json],
-                              env={**os.environ, "NISHITA_JAX_CACHE": cache, "NISHITA_JAX_X64": "1"}, capture_output=True, text=True)
+                              env={**os.environ, "NISHITA_JAX_CACHE": cache}, capture_output=True, text=True)
         seconds = time.perf_counter() - t0
         if proc.returncode != 0:
             raise InternalError(f"nishita-jax solve failed: {proc.stderr[-1500:]}")
@@ -76,19 +84,19 @@ def suite_w1(bench: Bench) -> None:
     summary = warmed[0][1]
     lux = np.array([s["total"] for s in summary["sensors"]])
     rel = relative_errors(lux, np.asarray(ref["lux"]))
-    err = _rms(rel)
+    err = rms(rel)
     t_empty = min(t for t, _ in empty)
     t_warm = min(t for t, _ in warmed)
     rad, how = time_at_error(_system_points(bench, "computer-room", "Radiance"), err)
     mit, how_m = time_at_error(_system_points(bench, "computer-room", "Mitsuba", "cold"), err)
     stage = summary["seconds"]
-    w1 = {"rms": err, "max": _max(rel), "mesh_points": summary["mesh_points"], "bounces": summary["bounces"],
+    w1 = {"rms": err, "max": max_abs(rel), "mesh_points": summary["mesh_points"], "bounces": summary["bounces"],
           "cold_empty_cache_s": t_empty, "cold_warm_cache_s": t_warm, "all_empty": [t for t, _ in empty], "all_warm": [t for t, _ in warmed],
           "stage_seconds": stage, "radiance_s_at_same_error": rad, "radiance_how": how, "mitsuba_s_at_same_error": mit, "mitsuba_how": how_m}
     bench.workloads["W1"] = w1
     bench.table("W1 meter readings: the computer room's 32 sensors, `python -m nishita_jax.cli solve` (best of %d)" % repeats, [
         {"system": "nishita-jax default", "settings": f"w={summary['mesh_width']:g} auto ({summary['mesh_points']} points, {summary['bounces']} bounces)",
-         "cold s (empty JAX cache)": t_empty, "cold s (warm JAX cache)": t_warm, "RMS rel": err, "max rel": _max(rel)},
+         "cold s (empty JAX cache)": t_empty, "cold s (warm JAX cache)": t_warm, "RMS rel": err, "max rel": max_abs(rel)},
         {"system": "Radiance", "settings": f"-ab 8 -aa 0 at the same RMS ({how})", "cold s (empty JAX cache)": rad, "cold s (warm JAX cache)": rad,
          "RMS rel": err, "max rel": None},
         {"system": "Mitsuba", "settings": f"at the same RMS ({how_m})", "cold s (empty JAX cache)": mit, "cold s (warm JAX cache)": mit,
@@ -101,7 +109,7 @@ def suite_w1(bench: Bench) -> None:
     for label, t in (("empty JAX cache", t_empty), ("warm JAX cache", t_warm)):
         ok = err <= 0.01 and rad is not None and t <= 2.0 * rad
         _target(bench, "W1", f"default reaches <= 1 % RMS in a cold wall time <= 2x Radiance's at that error ({label})", ok,
-                f"RMS {err:.3%}; cold {t:.2f} s vs Radiance {_fmt(rad)} s ({how}): {t / rad if rad else math.inf:.2f}x (limit 2x)")
+                f"RMS {err:.3%}; cold {t:.2f} s vs Radiance {fmt(rad)} s ({how}): {t / rad if rad else math.inf:.2f}x (limit 2x)")
 
 
 def _target(bench: Bench, workload: str, what: str, ok: bool | None, numbers: str) -> None:
@@ -109,47 +117,45 @@ def _target(bench: Bench, workload: str, what: str, ok: bool | None, numbers: st
     print(f"  target {workload}: {what}: {'MET' if ok else ('NOT MET' if ok is not None else 'stated')} -- {numbers}")
 
 
-def _w2_scene(bench: Bench):
-    compat, _ = peer_compatible(dataclasses.replace(_example("computer-room"), camera=None))
+def _w2_scene(bench: Bench) -> Scene:
+    compat, _ = peer_compatible(dataclasses.replace(load_example("computer-room"), camera=None))
     return surface_grid_scene(compat, spacing=0.1, workplane=0.25, height=0.8)
 
 
 def suite_w2(bench: Bench, subset: int = 200, widths: Sequence[float | None] = (0.45, 0.3, None, 0.2, 0.15, 0.12),
              rad_ads: Sequence[int] = (256, 1024, 4096), mit_spps: Sequence[int] = (1024, 16384, 262144)) -> None:
     """W2: calculation surfaces, tens of thousands of points."""
-    from ..export import sensor_targets
-
-    print(f"\n# W2 calculation surfaces (load {_load()})")
+    print(f"\n# W2 calculation surfaces (load {load_average()})")
     scene = _w2_scene(bench)
     names, pts, nrm = sensor_targets(scene)
     total = len(pts)
     # points inside solids, and points behind a source that peer_compatible moved off its face
     # (the peers' meters would look through the source), are solved but not compared
-    valid = ~_inside_solids(scene, pts, nrm) & ~_behind_sources(scene, pts)
+    valid = ~inside_solids(scene, pts, nrm) & ~behind_sources(scene, pts)
     rng = np.random.default_rng(7)
     pick = np.sort(rng.choice(np.flatnonzero(valid), size=min(subset, int(valid.sum())), replace=False))
-    path = _write_scene(bench, "w2-surfaces", scene)
+    path = write_scene(bench, "w2-surfaces", scene)
     sub = points_scene(scene, pts[pick], nrm[pick])
     print(f"  {total} points ({int(valid.sum())} outside solids), {len(scene.grids)} grids; peers on {len(pick)} of them")
-    rows = _nishita_rows(bench, "W2", path, total, list(widths), ["auto"], (True,), warm=1, pick=pick)
+    rows = nishita_rows(bench, "W2", path, total, list(widths), ["auto"], (True,), warm=1, pick=pick)
     one = points_scene(scene, pts[pick[:1]], nrm[pick[:1]])
     peer_rows = []
     rad_ladder = [{"ab": 8, "ad": ad, "aa": 0} for ad in rad_ads] + [{"ab": 8, "ad": ad, "aa": 0, "lw": 1e-3} for ad in rad_ads[:2]]
     mit_ladder = list(mit_spps)
     if bench.peers.get("radiance"):
-        fixed = _radiance_rows(bench, "W2-one", one, 1, rad_ladder[:1], repeats=1)
-        peer_rows += _extrapolate(_radiance_rows(bench, "W2", sub, len(pick), rad_ladder, repeats=1), fixed[0].cold if fixed else 0.0, total)
+        fixed = radiance_rows(bench, "W2-one", one, 1, rad_ladder[:1], repeats=1)
+        peer_rows += _extrapolate(radiance_rows(bench, "W2", sub, len(pick), rad_ladder, repeats=1), fixed[0].cold if fixed else 0.0, total)
     if bench.peers.get("mitsuba"):
-        fixed = _mitsuba_rows(bench, "W2-one", one, 1, mit_ladder[:1], repeats=1)
-        peer_rows += _extrapolate(_mitsuba_rows(bench, "W2", sub, len(pick), mit_ladder, repeats=1), fixed[0].cold if fixed else 0.0, total)
-    finest = {s: _finest(rows + peer_rows, s) for s in ("nishita-jax", "Radiance", "Mitsuba")}
+        fixed = mitsuba_rows(bench, "W2-one", one, 1, mit_ladder[:1], repeats=1)
+        peer_rows += _extrapolate(mitsuba_rows(bench, "W2", sub, len(pick), mit_ladder, repeats=1), fixed[0].cold if fixed else 0.0, total)
+    finest = {s: finest_row(rows + peer_rows, s) for s in ("nishita-jax", "Radiance", "Mitsuba")}
     finest = {s: r for s, r in finest.items() if r is not None}
     ref, spread = median_reference({f"{s} ({r.settings})": np.asarray(r.lux) for s, r in finest.items()})
     bench.references["W2"] = {"scene": f"peer-compatible computer room, {total} grid points", "points": int(len(pick)),
                               "reference": "per-point median of " + ", ".join(f"{s} {r.settings}" for s, r in finest.items()),
                               "spread": spread, "lux": ref.tolist()}
-    _score(bench, "W2", rows + peer_rows, ref)
-    w2: dict[str, Any] = {"points": total, "subset": int(len(pick)), "spread": spread}
+    score(bench, "W2", rows + peer_rows, ref)
+    w2: dict[str, JSONValue] = {"points": total, "subset": int(len(pick)), "spread": spread}
     for level in (0.01, 0.003):
         nj, how = time_at_error(_system_points(bench, "W2", "nishita-jax"), level, monte_carlo=False)
         peers = {s: time_at_error(_system_points(bench, "W2", s), level) for s in ("Radiance", "Mitsuba")}
@@ -158,8 +164,8 @@ def suite_w2(bench: Bench, subset: int = 200, widths: Sequence[float | None] = (
         ratio = faster[1][0] / nj if (faster and nj) else None
         w2[f"{level:.1%}"] = {"nishita-jax_s": nj, "how": how, "peers": peers, "ratio": ratio}
         _target(bench, "W2", f"at {level:.1%} RMS at least 30x faster than the faster peer", (ratio is not None and ratio >= 30) if nj else False,
-                f"nishita-jax {_fmt(nj)} s ({how}) vs {faster[0] if faster else '-'} {_fmt(faster[1][0]) if faster else '-'} s "
-                f"({faster[1][1] if faster else '-'}, extrapolated to {total} points): {_fmt(ratio)}x (spread of the reference {spread['max - min (RMS over points)']:.2%})")
+                f"nishita-jax {fmt(nj)} s ({how}) vs {faster[0] if faster else '-'} {fmt(faster[1][0]) if faster else '-'} s "
+                f"({faster[1][1] if faster else '-'}, extrapolated to {total} points): {fmt(ratio)}x (spread of the reference {spread['max - min (RMS over points)']:.2%})")
         if nj is None or (ratio is not None and ratio < 30):
             near = min((r for r in rows if r.rms is not None), key=lambda r: abs(math.log(max(r.rms, 1e-12) / level)))
             bench.say(f"  W2 at {level:.1%}: where the time goes at {near.settings} (RMS {near.rms:.2%}): "
@@ -180,10 +186,8 @@ def _extrapolate(rows: list[Row], fixed: float, total: int) -> list[Row]:
     return rows
 
 
-def _camera_points(scene) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+def _camera_points(scene: Scene) -> tuple[NDArray, NDArray, NDArray, NDArray]:
     """Pixel-centre rays of the camera and what they hit: (origins, directions, hit points, normals), H*W each."""
-    from ..render import camera_rays, cast_rays
-
     o, d = camera_rays(scene.camera, 1)
     hit = cast_rays(scene.surfaces, o, d)
     return o, d, hit.point, hit.normal
@@ -192,27 +196,65 @@ def _camera_points(scene) -> tuple[NDArray, NDArray, NDArray, NDArray]:
 def suite_w3(bench: Bench, subset: int = 200, widths: Sequence[float | None] = (None, 0.15), finest_width: float = 0.12,
              mit_spps: Sequence[int] = (4, 16, 64, 256), mit_points_spp: int = 131072, rad_ads: Sequence[int] = (128, 512, 2048)) -> None:
     """W3: the camera view at 640 x 480, all three systems."""
-    from ..export import export_mitsuba, export_radiance
-    from ..mesh import default_width
-
-    print(f"\n# W3 a picture (load {_load()})")
-    shipped = _example("computer-room")
+    print(f"\n# W3 a picture (load {load_average()})")
+    shipped = load_example("computer-room")
     compat, _ = peer_compatible(dataclasses.replace(shipped, grids=()))
     compat = dataclasses.replace(compat, sensors=(), camera=shipped.camera)
-    cam = shipped.camera
+    h, w = int(shipped.camera.height), int(shipped.camera.width)
+    rows, pics = _w3_nishita(bench, compat, widths)
+    good, pick, ratio = _interior_pixels(pics[None], subset)
+    o, d, hp, hn = _camera_points(compat)
+    rho = ratio.ravel()[pick]
+    pts_scene = points_scene(compat, hp[pick], hn[pick])
+    pts_path = write_scene(bench, "w3-points", pts_scene)
+    print(f"  {int(good.sum())} interior pixels of {h * w}; errors on {len(pick)} of them")
+    # E at the pixels' points from the three systems' finest settings -> the reference luminance
+    finest = {}
+    nj = spawn("nishita", {"scene": pts_path, "width": finest_width, "methods": ["auto"], "warm": 0})
+    finest[f"nishita-jax w={finest_width:g}"] = rho * np.asarray(nj["rows"][0]["lux"]) / np.pi
+    ray_file = os.path.join(bench.folder("w3"), "rays.txt")
+    np.savetxt(ray_file, np.hstack([o[pick], d[pick]]), fmt="%.17g")
+    if bench.peers.get("mitsuba"):
+        xml = os.path.join(bench.folder("w3", "mitsuba-points"), "scene.xml")
+        export_mitsuba(pts_scene, xml)
+        finest[f"Mitsuba spp {mit_points_spp}"] = rho * np.asarray(spawn("mitsuba", {"xml": xml, "spp": mit_points_spp})["lux"]) / np.pi
+        rows += _w3_mitsuba(bench, compat, mit_spps, pick)
+    if bench.peers.get("radiance"):
+        rows += _w3_radiance(bench, compat, rad_ads, ray_file, np.hstack([o[pick[:1]], d[pick[:1]]]), len(pick))
+        finest[f"Radiance rtrace -ad {rad_ads[-1]}"] = np.asarray(rows[-1].lux)
+    ref, spread = median_reference(finest)
+    bench.references["W3"] = {"scene": "peer-compatible computer room, camera view 640 x 480", "points": int(len(pick)),
+                              "reference": "luminance rho E / pi at interior pixels, E the per-point median of " + ", ".join(finest),
+                              "spread": spread, "lux": ref.tolist()}
+    for r in rows:
+        if r.system == "nishita-jax":
+            r.lux = pics[r.extra["width"]]["luminance"].ravel()[pick].tolist()
+    score(bench, "W3", rows, ref)
+    bench.workloads["W3"] = {"pixels": h * w, "interior_pixels": int(good.sum()), "subset": int(len(pick)), "spread": spread,
+                             "rows": [r.public() for r in rows]}
+    for r in rows:
+        _target(bench, "W3", f"{r.system} {r.settings}", None, f"cold {fmt(r.cold)} s, warm {fmt(r.warm)} s, RMS {fmt(r.rms)}, max {fmt(r.max)}")
+
+
+def _w3_nishita(bench: Bench, compat: Scene, widths: Sequence[float | None]) -> tuple[list[Row], dict[float | None, dict[str, NDArray]]]:
+    """nishita-jax's renders at each width, in fresh processes: (rows, the pictures' arrays by width)."""
+    cam = compat.camera
     h, w = int(cam.height), int(cam.width)
-    path = _write_scene(bench, "w3-picture", compat)
-    folder = bench.folder("w3")
-    rows = []
-    pics = {}
+    path = write_scene(bench, "w3-picture", compat)
+    rows, pics = [], {}
     for width in widths:
-        image = os.path.join(folder, f"nishita-{width}.npz")
-        res = _spawn("render", {"scene": path, "width": width, "image": image, "repeats": 2})
-        pics[width] = np.load(image)
+        image = os.path.join(bench.folder("w3"), f"nishita-{width}.npz")
+        res = spawn("render", {"scene": path, "width": width, "image": image, "repeats": 2})
+        pics[width] = dict(np.load(image))
         label = f"{'default w=' + format(default_width(compat), 'g') if width is None else f'w={width:g}'} samples {cam.samples}"
         rows.append(Row("W3", "nishita-jax", label, h * w, res["import"] + res["times"][0], min(res["times"][1:]), res["peak_mib"], extra={"width": width}))
         print(f"  W3: nishita-jax {label}: cold {rows[-1].cold:.2f} s, warm {rows[-1].warm:.2f} s")
-    pic = pics[None]
+    return rows, pics
+
+
+def _interior_pixels(pic: dict[str, NDArray], subset: int) -> tuple[NDArray, NDArray, NDArray]:
+    """(H, W) interior pixels (a 3 x 3 block on one face and material, no source seen), `subset` of them
+    picked at random (flat indices), and pi L / E at every pixel (rho where it is interior)."""
     lum, ill, face = pic["luminance"], pic["illuminance"], pic["face_id"]
     ratio = np.where(ill > 0, np.pi * lum / np.where(ill > 0, ill, 1.0), -1.0)
     good = (face >= 0) & (ill > 0)
@@ -225,64 +267,48 @@ def suite_w3(bench: Bench, subset: int = 200, widths: Sequence[float | None] = (
     good &= (ratio > 0) & (ratio < 1)  # a pixel that sees a source has L > rho E / pi
     rng = np.random.default_rng(11)
     pick = np.sort(rng.choice(np.flatnonzero(good.ravel()), size=min(subset, int(good.sum())), replace=False))
-    o, d, hp, hn = _camera_points(compat)
-    rho = ratio.ravel()[pick]
-    pts_scene = points_scene(compat, hp[pick], hn[pick])
-    pts_path = _write_scene(bench, "w3-points", pts_scene)
-    print(f"  {int(good.sum())} interior pixels of {h * w}; errors on {len(pick)} of them")
-    # E at the pixels' points from the three systems' finest settings -> the reference luminance
-    finest = {}
-    nj = _spawn("nishita", {"scene": pts_path, "width": finest_width, "methods": ["auto"], "warm": 0})
-    finest[f"nishita-jax w={finest_width:g}"] = rho * np.asarray(nj["rows"][0]["lux"]) / np.pi
-    ray_file = os.path.join(folder, "rays.txt")
-    np.savetxt(ray_file, np.hstack([o[pick], d[pick]]), fmt="%.17g")
-    if bench.peers.get("mitsuba"):
-        xml = os.path.join(bench.folder("w3", "mitsuba-points"), "scene.xml")
-        export_mitsuba(pts_scene, xml)
-        finest[f"Mitsuba spp {mit_points_spp}"] = rho * np.asarray(_spawn("mitsuba", {"xml": xml, "spp": mit_points_spp})["lux"]) / np.pi
-        cam_xml = _mitsuba_camera_xml(compat, bench.folder("w3", "mitsuba-camera"))
-        variant = _mitsuba_image_variant()
-        for spp in mit_spps:
-            image = os.path.join(folder, f"mitsuba-{spp}.npy")
-            res = _spawn("mitsuba_image", {"xml": cam_xml, "spp": spp, "variant": variant, "image": image, "repeats": 2 if spp <= 16 else 1},
-                         env=_llvm_env())
-            img = np.load(image)
-            rows.append(Row("W3", "Mitsuba", f"spp {spp} ({variant})", h * w, res["times"][0], min(res["times"][1:]) if len(res["times"]) > 1 else None,
-                            res["peak_mib"], img.ravel()[pick].tolist(), extra={"spp": spp, "variant": variant}))
-            print(f"  W3: Mitsuba spp {spp}: {res['times'][0]:.2f} s")
-    if bench.peers.get("radiance"):
-        rfolder = bench.folder("w3", "radiance")
-        export_radiance(dataclasses.replace(compat, camera=None), rfolder)
-        shutil.copyfile(ray_file, os.path.join(rfolder, "rays.txt"))
-        np.savetxt(os.path.join(rfolder, "one.txt"), np.hstack([o[pick[:1]], d[pick[:1]]]), fmt="%.17g")
-        for ad in rad_ads:
-            settings = {"ab": 8, "ad": ad, "aa": 0}
-            one = _spawn("radiance_rays", {"folder": rfolder, "rays": "one.txt", "settings": settings})
-            res = _spawn("radiance_rays", {"folder": rfolder, "rays": "rays.txt", "settings": settings})
-            row = Row("W3", "Radiance", f"rtrace -ab 8 -ad {ad} -aa 0", len(pick), res["times"][0], None, res["peak_mib"], res["lux"],
-                      extra={"settings": settings})
-            rows += _extrapolate([row], one["times"][0], h * w)
-            print(f"  W3: Radiance -ad {ad}: {res['times'][0]:.2f} s on {len(pick)} rays")
-        finest[f"Radiance rtrace -ad {rad_ads[-1]}"] = np.asarray(rows[-1].lux)
-    ref, spread = median_reference(finest)
-    bench.references["W3"] = {"scene": "peer-compatible computer room, camera view 640 x 480", "points": int(len(pick)),
-                              "reference": "luminance rho E / pi at interior pixels, E the per-point median of " + ", ".join(finest),
-                              "spread": spread, "lux": ref.tolist()}
-    for r in rows:
-        if r.system == "nishita-jax":
-            p = pics[r.extra["width"]]
-            r.lux = p["luminance"].ravel()[pick].tolist()
-    _score(bench, "W3", rows, ref)
-    bench.workloads["W3"] = {"pixels": h * w, "interior_pixels": int(good.sum()), "subset": int(len(pick)), "spread": spread,
-                             "rows": [r.public() for r in rows]}
-    for r in rows:
-        _target(bench, "W3", f"{r.system} {r.settings}", None, f"cold {_fmt(r.cold)} s, warm {_fmt(r.warm)} s, RMS {_fmt(r.rms)}, max {_fmt(r.max)}")
+    return good, pick, ratio
 
 
-def _mitsuba_camera_xml(scene, folder: str) -> str:
+def _w3_mitsuba(bench: Bench, compat: Scene, mit_spps: Sequence[int], pick: NDArray) -> list[Row]:
+    """Mitsuba's pictures through a perspective sensor at each sample count."""
+    cam = compat.camera
+    h, w = int(cam.height), int(cam.width)
+    cam_xml = _mitsuba_camera_xml(compat, bench.folder("w3", "mitsuba-camera"))
+    variant = mitsuba_image_variant()
+    rows = []
+    for spp in mit_spps:
+        image = os.path.join(bench.folder("w3"), f"mitsuba-{spp}.npy")
+        res = spawn("mitsuba_image", {"xml": cam_xml, "spp": spp, "variant": variant, "image": image, "repeats": 2 if spp <= 16 else 1},
+                    env=llvm_env())
+        img = np.load(image)
+        rows.append(Row("W3", "Mitsuba", f"spp {spp} ({variant})", h * w, res["times"][0], min(res["times"][1:]) if len(res["times"]) > 1 else None,
+                        res["peak_mib"], img.ravel()[pick].tolist(), extra={"spp": spp, "variant": variant}))
+        print(f"  W3: Mitsuba spp {spp}: {res['times'][0]:.2f} s")
+    return rows
+
+
+def _w3_radiance(bench: Bench, compat: Scene, rad_ads: Sequence[int], ray_file: str, one_ray: NDArray, n_rays: int) -> list[Row]:
+    """Radiance's rtrace over the picked pixels' camera rays, its time extrapolated to the whole picture."""
+    cam = compat.camera
+    rfolder = bench.folder("w3", "radiance")
+    export_radiance(dataclasses.replace(compat, camera=None), rfolder)
+    shutil.copyfile(ray_file, os.path.join(rfolder, "rays.txt"))
+    np.savetxt(os.path.join(rfolder, "one.txt"), one_ray, fmt="%.17g")
+    rows: list[Row] = []
+    for ad in rad_ads:
+        settings = {"ab": 8, "ad": ad, "aa": 0}
+        one = spawn("radiance_rays", {"folder": rfolder, "rays": "one.txt", "settings": settings})
+        res = spawn("radiance_rays", {"folder": rfolder, "rays": "rays.txt", "settings": settings})
+        row = Row("W3", "Radiance", f"rtrace -ab 8 -ad {ad} -aa 0", n_rays, res["times"][0], None, res["peak_mib"], res["lux"],
+                  extra={"settings": settings})
+        rows += _extrapolate([row], one["times"][0], int(cam.height) * int(cam.width))
+        print(f"  W3: Radiance -ad {ad}: {res['times'][0]:.2f} s on {n_rays} rays")
+    return rows
+
+
+def _mitsuba_camera_xml(scene: Scene, folder: str) -> str:
     """The scene exported for Mitsuba with a perspective sensor of its camera in place of point sensors."""
-    from ..export import export_mitsuba
-
     xml = os.path.join(folder, "camera.xml")
     export_mitsuba(dataclasses.replace(scene, sensors=(), grids=(), camera=None), xml)
     cam = scene.camera
@@ -327,32 +353,8 @@ def _cheapest_setting(cands: list[Row], key: str, err: float) -> tuple[int, str,
     return best[1], best[2], best[3]
 
 
-def suite_w4(bench: Bench, evaluations: int = 50) -> None:
-    """W4: a fit's inner loop, W1 with changed reflectances, 50 times in one process."""
-    from ..export import export_mitsuba, export_radiance, run_mitsuba, run_radiance
-
-    suite_peers(bench, only=("computer-room",))
-    print(f"\n# W4 a fit (load {_load()})")
-    compat, _ = peer_compatible(dataclasses.replace(_example("computer-room"), grids=(), camera=None))
-    path = _write_scene(bench, "w4-computer-room", compat)
-    rng = np.random.default_rng(3)
-    free = [m for m in compat.materials if compat.materials[m] > 0]
-    sets = [{m: float(np.clip(compat.materials[m] * rng.uniform(0.8, 1.2), 0.01, 0.95)) for m in free} for _ in range(evaluations)]
-    # a fit may store the form factors in float32 (prepare(scene, dtype=jnp.float32)):
-    # half the bytes of the memory-bound bounces; both are measured, the target is read on it
-    res64 = _spawn("w4", {"scene": path, "reflectances": sets})
-    res64w = _spawn("w4", {"scene": path, "reflectances": sets, "warm_start": True})
-    res = _spawn("w4", {"scene": path, "reflectances": sets, "float32": True, "warm_start": True})
-    lux32, lux64 = np.asarray(res["lux"]), np.asarray(res64["lux"])
-    f32_vs_f64 = float(np.max(np.abs(lux32 - lux64) / np.maximum(np.abs(lux64), 1e-300)))
-    times = np.asarray(res["times"])
-    after = times[1:]
-    after64 = np.asarray(res64["times"])[1:]
-    w1 = bench.workloads.get("W1", {})
-    err = w1.get("rms")
-    if err is None:
-        nj = [r for r in bench.rows if r.problem == "computer-room" and r.system == "nishita-jax" and r.extra.get("default") and r.extra.get("method") == "auto"]
-        err = nj[0].rms if nj else 0.01
+def _w4_peer_reruns(bench: Bench, compat: Scene, sets: list[dict[str, float]], err: float) -> dict[str, dict]:
+    """Each peer re-run 3 times with changed reflectances at its cheapest setting that reaches `err` RMS."""
     peers = {}
     for system in ("Radiance", "Mitsuba"):
         cands = [r for r in bench.rows if r.problem == "computer-room" and r.system == system and r.rms is not None
@@ -378,6 +380,34 @@ def suite_w4(bench: Bench, evaluations: int = 50) -> None:
         label = " ".join(f"-{k} {v:g}" for k, v in {**base.extra["settings"], "ad": level}.items()) if system == "Radiance" else f"spp {level}"
         peers[system] = {"settings": f"{label} ({how})", key: level, "runs": times_p,
                          "per_run": float(np.median(times_p)), "fifty_runs_extrapolated": 50 * float(np.median(times_p))}
+    return peers
+
+
+def suite_w4(bench: Bench, evaluations: int = 50) -> None:
+    """W4: a fit's inner loop, W1 with changed reflectances, 50 times in one process."""
+    suite_peers(bench, only=("computer-room",))
+    print(f"\n# W4 a fit (load {load_average()})")
+    compat, _ = peer_compatible(dataclasses.replace(load_example("computer-room"), grids=(), camera=None))
+    path = write_scene(bench, "w4-computer-room", compat)
+    rng = np.random.default_rng(3)
+    free = [m for m in compat.materials if compat.materials[m] > 0]
+    sets = [{m: float(np.clip(compat.materials[m] * rng.uniform(0.8, 1.2), 0.01, 0.95)) for m in free} for _ in range(evaluations)]
+    # a fit may store the form factors in float32 (prepare(scene, dtype=jnp.float32)):
+    # half the bytes of the memory-bound bounces; both are measured, the target is read on it
+    res64 = spawn("w4", {"scene": path, "reflectances": sets})
+    res64w = spawn("w4", {"scene": path, "reflectances": sets, "warm_start": True})
+    res = spawn("w4", {"scene": path, "reflectances": sets, "float32": True, "warm_start": True})
+    lux32, lux64 = np.asarray(res["lux"]), np.asarray(res64["lux"])
+    f32_vs_f64 = float(np.max(np.abs(lux32 - lux64) / np.maximum(np.abs(lux64), 1e-300)))
+    times = np.asarray(res["times"])
+    after = times[1:]
+    after64 = np.asarray(res64["times"])[1:]
+    w1 = bench.workloads.get("W1", {})
+    err = w1.get("rms")
+    if err is None:
+        nj = [r for r in bench.rows if r.problem == "computer-room" and r.system == "nishita-jax" and r.extra.get("default") and r.extra.get("method") == "auto"]
+        err = nj[0].rms if nj else 0.01
+    peers = _w4_peer_reruns(bench, compat, sets, err)
     faster = min(peers.items(), key=lambda kv: kv[1]["per_run"]) if peers else None
     w4 = {"prepare_s": res["prepare"], "first_s": float(times[0]), "after_first_median_s": float(np.median(after)),
           "after_first_max_s": float(after.max()), "total_s": float(res["prepare"] + times.sum()), "check_rel": res["check_rel"],

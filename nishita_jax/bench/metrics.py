@@ -1,4 +1,11 @@
-"""Errors, references and the error arithmetic of the benchmark (what 'RMS error' means here)."""
+"""Error metrics of the benchmark: references, relative errors, and what 'RMS error' means here.
+
+Errors are of the sensor totals: RMS and max over points of (E - E_ref) / E_ref
+(`relative_errors`, `rms`, `max_abs`); references are closed forms
+(`sphere_reference`) or the per-point median of the systems' finest settings
+(`median_reference`); `time_at_error` and `setting_for_error` read a system's
+ladder of (error, seconds) or (setting, error).
+"""
 
 from __future__ import annotations
 
@@ -7,16 +14,18 @@ from typing import Iterable
 
 import numpy as np
 
-from ..errors import ArgumentError
 from .._types import Float, NDArray
+from ..errors import ArgumentError
+from ..export import sensor_targets
+from ..scene import PointLight, Scene
 
+__all__ = ["RADIANCE_Y", "MITSUBA_Y", "relative_errors", "rms", "max_abs", "sphere_reference", "median_reference", "time_at_error",
+           "setting_for_error"]
 
-#: lm/W and RGB weights of Radiance's luminance (`export` uses the same)
-_RADIANCE_Y = (0.265, 0.670, 0.065)
-_MITSUBA_Y = (0.2126, 0.7152, 0.0722)
-_LLVM = "/usr/lib/x86_64-linux-gnu/libLLVM-19.so"
-#: the material `peer_compatible` puts behind a source lying on a face
-BLACK = "behind-source"
+#: RGB weights of Radiance's luminance (`export` uses the same)
+RADIANCE_Y = (0.265, 0.670, 0.065)
+#: linear sRGB luminance weights: Mitsuba's RGB to luminance
+MITSUBA_Y = (0.2126, 0.7152, 0.0722)
 
 
 # ----------------------------------------------------------------------------- errors and references
@@ -29,24 +38,23 @@ def relative_errors(values: Float[NDArray, " T"], reference: Float[NDArray, " T"
     return (np.asarray(values, dtype=np.float64) - ref) / np.maximum(np.abs(ref), max(floor, 1e-300))
 
 
-def _rms(rel: NDArray) -> float:
+def rms(rel: NDArray) -> float:
+    """Root mean square (0 for no points)."""
     return float(np.sqrt(np.mean(rel**2))) if rel.size else 0.0
 
 
-def _max(rel: NDArray) -> float:
+def max_abs(rel: NDArray) -> float:
+    """Largest absolute value (0 for no points)."""
     return float(np.max(np.abs(rel))) if rel.size else 0.0
 
 
-def sphere_reference(scene) -> tuple[Float[NDArray, " T"], str]:
+def sphere_reference(scene: Scene) -> tuple[Float[NDArray, " T"], str]:
     """Closed form at every target of a uniform closed polyhedron with point sources and no solids.
 
     E = sum_l I_l max(0, n . (s_l - p)) / |s_l - p|^3 + rho Phi / ((1 - rho) A): the
     indirect part is the flux balance of a closed enclosure of uniform
     reflectance, exact for the mean and uniform on a sphere.
     """
-    from ..export import sensor_targets
-    from ..scene import PointLight
-
     rhos = {scene.materials[m] for m in scene.room.face_materials}
     if len(rhos) != 1 or scene.solids or not all(isinstance(l, PointLight) for l in scene.lights):
         raise ArgumentError("sphere_reference: needs one reflectance, no solids and point sources only")
@@ -72,11 +80,11 @@ def median_reference(finest: dict[str, NDArray]) -> tuple[NDArray, dict]:
     names = sorted(finest)
     stack = np.stack([np.asarray(finest[k], dtype=np.float64) for k in names])
     ref = np.median(stack, axis=0)
-    spread = {f"{k} vs reference (RMS)": _rms(relative_errors(stack[i], ref)) for i, k in enumerate(names)}
+    spread = {f"{k} vs reference (RMS)": rms(relative_errors(stack[i], ref)) for i, k in enumerate(names)}
     for i in range(len(names)):
         for j in range(i + 1, len(names)):
-            spread[f"{names[i]} vs {names[j]} (RMS)"] = _rms(relative_errors(stack[i], stack[j]))
-    spread["max - min (RMS over points)"] = _rms((stack.max(axis=0) - stack.min(axis=0)) / np.maximum(np.abs(ref), 1e-3 * np.abs(ref).max()))
+            spread[f"{names[i]} vs {names[j]} (RMS)"] = rms(relative_errors(stack[i], stack[j]))
+    spread["max - min (RMS over points)"] = rms((stack.max(axis=0) - stack.min(axis=0)) / np.maximum(np.abs(ref), 1e-3 * np.abs(ref).max()))
     return ref, spread
 
 
