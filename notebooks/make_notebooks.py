@@ -22,11 +22,13 @@ import time
 import numpy as np
 import matplotlib.pyplot as plt
 
-import nishita_jax  # turns on float64 in JAX
+import nishita_jax
 from nishita_jax import pipeline
-from nishita_jax.cli import example_path
+from nishita_jax.examples import example_path
 from nishita_jax.scene import MeshSettings
 from nishita_jax.scenefile import load_scene
+
+nishita_jax.enable_float64()  # before any computation: the accuracy targets are set in float64
 
 # NISHITA_NOTEBOOK_SMALL=1: a coarse mesh and a small picture, for the tests
 SMALL = os.environ.get("NISHITA_NOTEBOOK_SMALL") == "1"

@@ -37,3 +37,19 @@ def test_the_generator_wrote_these_notebooks():
     for name, cells in zip(NAMES, (mod.FIG5, mod.FIT, mod.BATCH)):
         nb = nbformat.read(os.path.join(NOTEBOOKS, name), as_version=4)
         assert [c.source for c in nb.cells] == [c.source for c in cells], name
+
+
+def test_the_readme_python_examples_run():
+    """The README's Python blocks, in order, in one fresh interpreter."""
+    import re
+    import subprocess
+    import sys
+
+    readme = os.path.join(os.path.dirname(NOTEBOOKS), "README.md")
+    with open(readme) as fh:
+        blocks = re.findall(r"```python\n(.*?)```", fh.read(), flags=re.S)
+    assert len(blocks) >= 2
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    env.pop("JAX_ENABLE_X64", None)
+    proc = subprocess.run([sys.executable, "-c", "\n".join(blocks)], env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
