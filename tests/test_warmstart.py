@@ -40,7 +40,7 @@ def _random_sets(prepared, size, seed, spread=0.3):
 
 
 def test_warm_start_reaches_the_exact_sum_in_fewer_bounces(cold, warm):
-    assert warm.basis is not None and warm.stats["warm_start"]["basis_vectors"] > 0
+    assert warm.basis is not None and warm.stats.warm_start.basis_vectors > 0
     for rho in _random_sets(cold, 6, 1):
         exact = pipeline.evaluate(cold, rho, method=LinearSolve())
         c = pipeline.evaluate(cold, rho)
