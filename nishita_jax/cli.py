@@ -23,7 +23,7 @@ from typing import IO, Callable, Sequence
 
 import jax
 
-from . import __version__, bench
+from . import __version__
 from .errors import InputError, UsageError
 from .examples import example_names, example_path
 from .export import export_mitsuba, export_radiance
@@ -146,8 +146,16 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench_main(argv: Sequence[str]) -> int:
+    # the benchmark's modules (about fifteen, and the scene builders) cost every
+    # start of every command about 0.1 s, 2 % of a cold solve: only `bench` pays
+    from . import bench
+
+    return int(bench.main(list(argv)) or 0)
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
-    return int(bench.main(args.rest) or 0)
+    return _bench_main(args.rest)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -222,7 +230,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if argv[:1] == ["bench"]:
         # argparse's REMAINDER drops options such as --quick that follow a
         # subcommand, so the bench's own parser gets them untouched
-        return int(bench.main(argv[1:]) or 0)
+        return _bench_main(argv[1:])
     parser = _parser()
     args = parser.parse_args(argv)
     if getattr(args, "samples", None) is not None and args.samples < 1:
