@@ -45,6 +45,7 @@ from ..scene import AreaLight
 from ..scenefile import scene_from_dict
 from ..shadows import classify_points, direct_illuminance, shadow_volumes, visible_polygon_illuminance
 from ..solve import LinearSolve, Series, solve_interreflection
+from ..stats import stage_summary
 from ..visibility import HAVE_EMBREE, Occluders, segments_visible, visibility_matrix
 from .core import Bench
 from .kernels import RandomBits, room_mesh, timeit
@@ -104,7 +105,7 @@ def suite_shadows(bench: Bench, example: str = "computer-room") -> None:
     clock = time.perf_counter()
     res = direct_illuminance(mesh.points, mesh.normals, scene.lights, solids, owner=owner, length_scale=scale)
     total = time.perf_counter() - clock
-    st = res.stats
+    st = stage_summary(res.stats)
     rows = [{"light": k, "lit": s["lit"], "umbra": s["umbra"], "exact": s["penumbra"], "skipped": s["skipped"], "seconds": s["seconds"]}
             for k, s in enumerate(st["lights"])]
     bench.table(f"shadows, {example}: {mesh.n} mesh points at {width} m, {len(solids)} solids", rows)
