@@ -40,8 +40,8 @@ from typing import Callable, ClassVar, Mapping, Sequence
 
 import numpy as np
 
-from . import _lightrules as rule
-from ._lightrules import FieldChecks, LightTable, Rule
+from . import rules as rule
+from .rules import FieldChecks, LightTable, Rule
 from ._tolerance import TOL
 from ._types import Bool, Float, Int, NDArray
 from .direct import point_illuminance, polygon_illuminance, polyhedron_illuminance, segment_illuminance

@@ -266,7 +266,7 @@ def test_window_gives_each_material_exactly_its_own_area():
 def test_the_shipped_window_has_its_own_area_at_every_width(width):
     """Regression (bench W2): at 0.1 m the grid's node lines fall on the computer room's window
     edges, and the 3 x 1.2 m glass counted as 4.03 m^2 (a floor point 1 m away read 3 % low)."""
-    from nishita_jax.cli import example_path
+    from nishita_jax.examples import example_path
     from nishita_jax.scenefile import load_scene
 
     mesh = build_mesh(load_scene(example_path("computer-room")), width=width)
@@ -791,7 +791,7 @@ def test_stats_are_typed_and_their_summary_is_the_public_json():
     assert summary["faces_covered"] == [list(p) for p in st.faces_covered] and [1, 4] in summary["faces_covered"]
     assert summary["faces_meshed"] == len(mesh.faces) and summary["global_faces"] == int(scene.face_offsets()[-1])
     assert json.loads(json.dumps(summary)) == summary  # plain JSON types
-    assert prepare(dataclasses.replace(scene, mesh=MeshSettings(width=0.25))).stats["mesh"] == summary
+    assert prepare(dataclasses.replace(scene, mesh=MeshSettings(width=0.25))).stats.mesh == summary
 
 
 def test_check_prints_the_skipped_parts_for_a_reader():
@@ -809,7 +809,7 @@ def test_check_prints_the_skipped_parts_for_a_reader():
     line = [l for l in describe_mesh(scene, tiny, seconds=0.1) if "area" in l][0]
     assert line.endswith("1.235 m² covered, 0 m² of reflectance 0"), line
     # a surface with several covered faces is named once
-    from nishita_jax.cli import example_path
+    from nishita_jax.examples import example_path
     from nishita_jax.scenefile import load_scene
 
     shipped = load_scene(example_path("computer-room"))
