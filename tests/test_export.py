@@ -25,13 +25,12 @@ from scipy.spatial.transform import Rotation
 from nishita_jax.errors import ArgumentError, ExportError, PeerMissingError, UsageError
 from nishita_jax.export import (
     RADIANCE_EFFICACY,
-    _euler_matrix,
-    _xform_angles,
     export_mitsuba,
     export_radiance,
     run_mitsuba,
     run_radiance,
 )
+from nishita_jax.export.radiance import _euler_matrix, _xform_angles
 from nishita_jax.geometry import box_polyhedron, polygon_area, polygon_normal
 from nishita_jax.ies import load_ies
 from nishita_jax.scene import IESPointLight, Scene, Sensor, Surface

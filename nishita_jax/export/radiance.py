@@ -1,0 +1,375 @@
+"""The Radiance export: a scene for ``oconv`` and ``rtrace -I`` (see `nishita_jax.export`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import os
+import re
+import shutil
+import subprocess
+import time
+from typing import Any, Mapping
+
+import numpy as np
+
+from .._types import Float, NDArray
+from ..errors import ArgumentError, ExportError, InternalError, PeerMissingError, UsageError
+from ..lights import AreaLight, IESPointLight, Light, LinearLight, PointLight, PolyhedronLight
+from ..scene import Scene
+from ..sensors import scene_targets
+from .shapes import material_ids, num, prism, split_parallelogram, surface_polygons, vec
+
+#: lm/W of Radiance's white light: luminance L (cd/m²) is radiance L/179 W/(sr m²).
+RADIANCE_EFFICACY = 179.0
+
+#: rtrace settings of ``run.sh``: 8 ambient bounces of 1024 divisions without
+#: the ambient cache (-aa 0: every indirect value is a fresh Monte Carlo
+#: integral, unbiased), every source tested (-dt 0, -dc 1), area sources cut
+#: into pieces of at most 2 % of their distance, up to Radiance's own cap on
+#: their number (see ``source_split``), each sampled at its centre (-dj 0: a
+#: quadrature, not noise), Russian roulette past 10 reflections and weights
+#: down to 1e-4.
+RADIANCE_DEFAULTS: dict[str, float] = {
+    "ab": 8,
+    "ad": 1024,
+    "aa": 0,
+    "as": 0,
+    "lr": -10,
+    "lw": 1e-4,
+    "dt": 0,
+    "dc": 1,
+    "ds": 0.02,
+    "dj": 0,
+}
+
+_RADIANCE_PATCH_LIFT = 1e-6
+_SOURCE_RADIUS = 1e-4
+#: ies2rad refuses an illum sphere under half a millimetre
+_IES2RAD_MIN_RADIUS = 1e-3
+
+
+def _ies_file(scene: Scene, light: IESPointLight) -> str:
+    path = light.path
+    if not os.path.isabs(path):
+        base = os.path.dirname(os.path.abspath(scene.source_path)) if scene.source_path else os.getcwd()
+        path = os.path.join(base, path)
+    if not os.path.isfile(path):
+        raise ExportError(f"IES light: no such file: {path}")
+    return path
+
+
+def _ies_version(path: str) -> int:
+    """The LM-63 version year as ies2rad reads it (first non-blank line, exact tag)."""
+    tags = {"IESNA91": 1991, "IESNA:LM-63-1995": 1995, "IESNA:LM-63-2002": 2002, "IES:LM-63-2019": 2019}
+    with open(path, encoding="latin-1") as fh:
+        for line in fh:
+            if line.strip():
+                return tags.get(line.rstrip(), 1986)
+    return 1986
+
+
+def _xform_angles(rotation: NDArray) -> tuple[float, float, float]:
+    """Degrees (a, b, c) with Rz(c) Ry(b) Rx(a) = rotation: ``xform -rx a -ry b -rz c``."""
+    r = np.asarray(rotation, dtype=np.float64)
+    b = math.atan2(-r[2, 0], math.hypot(r[0, 0], r[1, 0]))  # asin would lose half the digits near +-90 deg
+    if abs(r[2, 0]) < 1.0 - 1e-12:
+        a = math.atan2(r[2, 1], r[2, 2])
+        c = math.atan2(r[1, 0], r[0, 0])
+    else:  # gimbal lock: only a - c (or a + c) is defined; put it all in c
+        a = 0.0
+        c = math.atan2(-r[0, 1], r[1, 1])
+    return math.degrees(a), math.degrees(b), math.degrees(c)
+
+
+def _euler_matrix(a: float, b: float, c: float) -> NDArray:
+    a, b, c = map(math.radians, (a, b, c))
+    rx = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+    ry = np.array([[math.cos(b), 0, math.sin(b)], [0, 1, 0], [-math.sin(b), 0, math.cos(b)]])
+    rz = np.array([[math.cos(c), -math.sin(c), 0], [math.sin(c), math.cos(c), 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+def _ies_rotation(light: IESPointLight) -> NDArray:
+    """ies2rad's frame (nadir -z, C0 +x, C90 +y) onto the scene's (aim, c0, c0 x aim)."""
+    aim = np.asarray(light.aim, dtype=np.float64)
+    aim = aim / np.linalg.norm(aim)
+    c0 = np.asarray(light.c0, dtype=np.float64)
+    c0 = c0 - (c0 @ aim) * aim
+    c0 = c0 / np.linalg.norm(c0)
+    return np.stack([c0, np.cross(c0, aim), -aim], axis=1)
+
+
+def _rad_primitive(modifier: str, kind: str, ident: str, reals) -> str:
+    reals = list(reals)
+    return f"{modifier} {kind} {ident}\n0\n0\n{len(reals)} " + " ".join(num(x) for x in reals) + "\n"
+
+
+def _rad_polygon(modifier: str, ident: str, vertices: NDArray) -> str:
+    v = np.asarray(vertices, dtype=np.float64)
+    rows = "\n".join("    " + vec(p) for p in v)
+    return f"{modifier} polygon {ident}\n0\n0\n{3 * len(v)}\n{rows}\n"
+
+
+def radiance_options(settings: Mapping[str, Any] | None) -> str:
+    opts = dict(RADIANCE_DEFAULTS)
+    for key, value in (settings or {}).items():
+        if not re.fullmatch(r"[a-z]{1,3}", key):
+            raise ArgumentError(f"rtrace setting '{key}': expected an option name such as 'ab' or 'ad'")
+        opts[key] = value
+    return " ".join(f"-{k} {v:g}" if isinstance(v, (int, float)) else f"-{k} {v}" for k, v in opts.items())
+
+
+_RUN_SH = """#!/bin/sh
+# Radiance run of a nishita-jax export: irradiance at every line of points.txt
+# (x y z nx ny nz, the rows of `nishita-jax solve --csv`), written to lux.txt,
+# one value per line.  Uses Radiance on PATH, or else the binaries inside the
+# pyradiance wheel.  RTRACE_OPTS overrides the rtrace settings below.
+set -e
+cd "$(dirname "$0")"
+if ! command -v rtrace >/dev/null 2>&1; then
+    PYRAD=$(${{PYTHON:-python3}} -c 'import os, pyradiance; print(os.path.dirname(pyradiance.__file__))')
+    PATH="$PYRAD/bin:$PATH"
+    RAYPATH=".:$PYRAD/lib${{RAYPATH:+:$RAYPATH}}"
+    export PATH RAYPATH
+fi
+RTRACE_OPTS=${{RTRACE_OPTS:-"{options}"}}
+{ies}oconv scene.rad > scene.oct
+rtrace -I -h $RTRACE_OPTS scene.oct < points.txt > irradiance.txt
+# W/m2 at 179 lm/W, Radiance's RGB luminance weights
+rcalc -e '$1=179*(0.265*$1+0.670*$2+0.065*$3)' irradiance.txt > lux.txt
+"""
+
+
+@dataclasses.dataclass(frozen=True)
+class RadianceSources:
+    """How `export_radiance` writes its sources (what each `radiance_light` needs).
+
+    scene:        the scene (for the folder an IES light's file is named from)
+    modifier:     "illum" or "light" (see `export_radiance`)
+    radius:       m, of the spheres and tubes standing in for point and linear sources
+    tube_sides:   0 (a cylinder) or the sides of the prism standing in for a tube
+    source_split: each parallelogram source or face is cut into this squared pieces
+    """
+
+    scene: Scene
+    modifier: str
+    radius: float
+    tube_sides: int
+    source_split: int
+
+
+@dataclasses.dataclass(frozen=True)
+class RadianceLight:
+    """One source in Radiance: its text in ``scene.rad``.
+
+    ies:     for an IES source, (the file, its name in the export folder), to copy
+    ies2rad: for an IES source, its line in ``run.sh``
+    """
+
+    text: str
+    ies: tuple[str, str] | None = None
+    ies2rad: str = ""
+
+
+@functools.singledispatch
+def radiance_light(light: Light, index: int, options: RadianceSources) -> RadianceLight:
+    """Light `index` of the scene in Radiance: one registration per light class.
+
+    An unregistered class is refused with an `ExportError` naming it.
+    """
+    raise ExportError(f"light[{index}]: the Radiance export has no stand-in for a {type(light).__name__}")
+
+
+def _rad_source(index: int, note: str, value: float, shapes: list[str], options: RadianceSources) -> RadianceLight:
+    head = f"# light[{index}]: {note}\n" + _rad_primitive("void", options.modifier, f"source{index}", [value] * 3)
+    return RadianceLight(head + "".join(shapes) + "\n")
+
+
+@radiance_light.register
+def _(light: PointLight, index: int, options: RadianceSources) -> RadianceLight:
+    r = options.radius
+    value = light.intensity / (np.pi * r**2) / RADIANCE_EFFICACY
+    shapes = [_rad_primitive(f"source{index}", "sphere", f"light{index}", [*light.position, r])]
+    return _rad_source(index, f"point source of {num(light.intensity)} cd", value, shapes, options)
+
+
+@radiance_light.register
+def _(light: LinearLight, index: int, options: RadianceSources) -> RadianceLight:
+    mod, r, sides = f"source{index}", options.radius, options.tube_sides
+    if sides == 0:
+        value = light.intensity / (2.0 * r) / RADIANCE_EFFICACY
+        shapes = [_rad_primitive(mod, "cylinder", f"light{index}", [*light.start, *light.end, r])]
+    else:
+        faces = prism(light.start, light.end, r, sides)
+        perimeter = 2.0 * sides * r * math.sin(math.pi / sides)
+        value = math.pi * light.intensity / perimeter / RADIANCE_EFFICACY
+        shapes = [_rad_polygon(mod, f"light{index}_s{i}", f) for i, f in enumerate(faces)]
+    return _rad_source(index, f"linear source of {num(light.intensity)} cd/m", value, shapes, options)
+
+
+@radiance_light.register
+def _(light: AreaLight, index: int, options: RadianceSources) -> RadianceLight:
+    pieces = split_parallelogram(light.vertices, options.source_split)
+    shapes = [
+        _rad_polygon(f"source{index}", f"light{index}" + (f"_p{i}" if len(pieces) > 1 else ""), p) for i, p in enumerate(pieces)
+    ]
+    note = f"area source of {num(light.luminance)} cd/m2"
+    return _rad_source(index, note, light.luminance / RADIANCE_EFFICACY, shapes, options)
+
+
+@radiance_light.register
+def _(light: PolyhedronLight, index: int, options: RadianceSources) -> RadianceLight:
+    poly = light.polyhedron
+    shapes = [
+        _rad_polygon(f"source{index}", f"light{index}_f{i}_p{j}", p)
+        for i in range(len(poly.faces))
+        for j, p in enumerate(split_parallelogram(poly.face_polygon(i), options.source_split))
+    ]
+    note = f"polyhedron source of {num(light.luminance)} cd/m2"
+    return _rad_source(index, note, light.luminance / RADIANCE_EFFICACY, shapes, options)
+
+
+@radiance_light.register
+def _(light: IESPointLight, index: int, options: RadianceSources) -> RadianceLight:
+    """Through ies2rad (run by ``run.sh``): an illum sphere carrying the candela table, moved into place."""
+    src = _ies_file(options.scene, light)
+    ies_name = f"lamp{index}.ies"
+    ph = light.photometry
+    p_factor = float(ph.ballast_lamp_factor) if _ies_version(src) < 1995 else 1.0
+    applied = float(ph.multiplier) * float(ph.ballast_factor) * p_factor
+    mult = light.scale / applied if applied != 0.0 else 0.0
+    r_ies = max(options.radius, _IES2RAD_MIN_RADIUS)
+    line = f"ies2rad -t default -c 1 1 1 -dm -i {num(r_ies)} -m {num(mult)} -o ./lamp{index} {ies_name}\n"
+    a, b, c = _xform_angles(_ies_rotation(light))
+    text = (
+        f"# light[{index}]: IES {light.path}, through ies2rad (run.sh)\n"
+        f"!xform -rx {num(a)} -ry {num(b)} -rz {num(c)} -t {vec(light.position)} lamp{index}.rad\n\n"
+    )
+    return RadianceLight(text, (src, ies_name), line)
+
+
+def export_radiance(
+    scene: Scene,
+    folder: str | os.PathLike,
+    *,
+    sources: str = "illum",
+    source_radius: float | None = None,
+    tube_sides: int = 0,
+    source_split: int = 4,
+    settings: Mapping[str, Any] | None = None,
+) -> dict[str, str]:
+    """Write ``scene.rad``, ``points.txt``, ``run.sh`` (and the IES files) into `folder`.
+
+    sources: "illum" (sources invisible but to the direct calculation: the
+    contract) or "light" (Radiance's plain light sources, which block and
+    absorb).  source_radius: of the spheres and tubes standing in for point
+    and linear sources, metres (default 1e-4 of the scene size).
+    source_split: each parallelogram area source and polyhedron face is cut
+    into source_split x source_split pieces (see the module docstring).
+    settings: rtrace options written into run.sh, on top of
+    `RADIANCE_DEFAULTS`.  Returns the written paths by role: "scene",
+    "points", "names" (one point name a line), "run" and "ies<k>" (the copy
+    of light k's IES file).
+    """
+    if sources not in ("illum", "light"):
+        raise ArgumentError(f"sources must be 'illum' or 'light' (got '{sources}')")
+    if source_split < 1:
+        raise ArgumentError(f"source_split must be at least 1 (got {source_split})")
+    if tube_sides != 0 and tube_sides < 3:
+        raise ArgumentError(f"tube_sides must be 0 (a cylinder) or at least 3 (got {tube_sides})")
+    folder = os.fspath(folder)
+    if not os.path.isdir(folder):
+        raise UsageError(f"{folder}: no such folder")
+    scale = scene.length_scale
+    radius = _SOURCE_RADIUS * scale if source_radius is None else float(source_radius)
+    if not radius > 0.0:
+        raise ArgumentError(f"source_radius must be positive (got {radius})")
+    options = radiance_options(settings)
+    targets = scene_targets(scene)
+    names, points, normals = targets.names, targets.points, targets.normals
+    mats = material_ids(scene)
+
+    out = [
+        f"# nishita-jax export of '{scene.name or 'scene'}' for Radiance: metres, radiance in W/(sr m2) at {RADIANCE_EFFICACY:g} lm/W\n",
+        f"# sources as '{sources}'; point sources are spheres, linear sources "
+        + (f"{tube_sides}-sided prisms" if tube_sides else "cylinders") + f", of radius {num(radius)} m\n\n",
+    ]
+    for m, ident in mats.items():
+        rho = scene.materials[m]
+        out.append(f"# material '{m}'\n" + _rad_primitive("void", "plastic", ident, [rho, rho, rho, 0, 0]) + "\n")
+    for p in surface_polygons(scene, _RADIANCE_PATCH_LIFT):
+        out.append(_rad_polygon(mats[p.material], p.label, p.vertices))
+    out.append("\n")
+
+    written: dict[str, str] = {}
+    ies_lines = []
+    sources_as = RadianceSources(scene, sources, radius, tube_sides, source_split)
+    for k, light in enumerate(scene.lights):
+        part = radiance_light(light, k, sources_as)
+        if part.ies is not None:
+            src, ies_name = part.ies
+            shutil.copyfile(src, os.path.join(folder, ies_name))
+            written[f"ies{k}"] = os.path.join(folder, ies_name)
+            ies_lines.append(part.ies2rad)
+        out.append(part.text)
+
+    written["scene"] = os.path.join(folder, "scene.rad")
+    with open(written["scene"], "w") as fh:
+        fh.writelines(out)
+    written["points"] = os.path.join(folder, "points.txt")
+    with open(written["points"], "w") as fh:
+        for p, n in zip(points, normals):
+            fh.write(vec(p) + " " + vec(n) + "\n")
+    written["names"] = os.path.join(folder, "names.txt")
+    with open(written["names"], "w") as fh:
+        fh.writelines(name.replace("\n", " ") + "\n" for name in names)
+    written["run"] = os.path.join(folder, "run.sh")
+    with open(written["run"], "w") as fh:
+        fh.write(_RUN_SH.format(options=options, ies="".join(ies_lines)))
+    os.chmod(written["run"], 0o755)
+    return written
+
+
+def radiance_env() -> dict[str, str]:
+    """PATH and RAYPATH for Radiance: the system's, else the pyradiance wheel's."""
+    env = dict(os.environ)
+    if shutil.which("rtrace") and shutil.which("oconv"):
+        return env
+    try:
+        import pyradiance
+    except ImportError:
+        raise PeerMissingError(
+            "Radiance is not installed: no rtrace on PATH and no pyradiance package (pip install pyradiance)"
+        ) from None
+    root = os.path.dirname(pyradiance.__file__)
+    env["PATH"] = os.path.join(root, "bin") + os.pathsep + env.get("PATH", "")
+    env["RAYPATH"] = os.pathsep.join([".", os.path.join(root, "lib")] + [p for p in env.get("RAYPATH", "").split(os.pathsep) if p])
+    return env
+
+
+def run_radiance(folder: str | os.PathLike, **settings: Any) -> tuple[Float[NDArray, " T"], float]:
+    """Run the exported ``run.sh`` in `folder`; (lux per point in CSV order, wall seconds).
+
+    settings are rtrace options (``ab=4, ad=512``, ``n=2`` for two processes)
+    on top of `RADIANCE_DEFAULTS`; they replace the ones written into run.sh.
+    Raises `PeerMissingError` where neither Radiance nor pyradiance is there.
+    """
+    folder = os.fspath(folder)
+    run = os.path.join(folder, "run.sh")
+    if not os.path.isfile(run):
+        raise UsageError(f"{folder}: no run.sh (write it with export_radiance)")
+    env = radiance_env()
+    env["RTRACE_OPTS"] = radiance_options(settings)
+    with open(os.path.join(folder, "points.txt")) as fh:
+        count = sum(1 for line in fh if line.strip())
+    t0 = time.perf_counter()
+    proc = subprocess.run(["sh", run], env=env, capture_output=True, text=True)
+    seconds = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise InternalError(f"Radiance failed (exit {proc.returncode}): {proc.stderr.strip()[-2000:]}")
+    lux = np.loadtxt(os.path.join(folder, "lux.txt"), ndmin=1) if count else np.zeros(0)
+    if lux.shape != (count,) or not np.all(np.isfinite(lux)):
+        raise InternalError(f"Radiance returned {lux.size} finite values for {count} points: {proc.stderr.strip()[-2000:]}")
+    return lux, seconds
