@@ -2,17 +2,9 @@
 
 Steps (7) and (8) of the paper's procedure (§2), and §3.5.  The paper scans
 the screen after sorting faces by priority (refs. [10, 11]); here every pixel
-is one or more rays from a pinhole camera, cast against the scene's convex
-polyhedra held as plane sets (`ConvexPolyhedron.planes`).  A ray
-``o + t d`` meets the half-space ``F(S, P) <= 0`` of plane ``S`` for ``t``
-beyond (``d . n < 0``, *entering*) or before (``d . n > 0``, *leaving*)
-``t_S = -F(S, o) / (d . n)``; the ray is inside a convex polyhedron for
-``max(entering t) < t < min(leaving t)`` (Cyrus-Beck).  A solid is seen from
-outside, at its entry point (the face that gives the largest entering t); the
-room is seen from inside, at its exit point (the face that gives the smallest
-leaving t), so a camera outside the room looks through the near walls into it
-(back-face culling).  The nearest of these over all surfaces is the visible
-point.  Everything is vectorised over rays, in chunks that bound memory.
+is one or more rays from a pinhole camera (`nishita_jax.rays`: camera rays and
+the nearest surface each meets, by Cyrus-Beck against the convex polyhedra),
+vectorised over rays in chunks that bound memory.
 
 At each visible point the illuminance is
 
@@ -40,23 +32,25 @@ from __future__ import annotations
 import dataclasses
 import sys
 import time
-from typing import Any, Callable, Sequence
+from typing import Callable, Protocol, Sequence
 
 import numpy as np
+from tqdm.auto import tqdm
 
 from ._tolerance import TOL
 from ._types import Float, Int, NDArray
 from .errors import ArgumentError
-from .geometry import inside_polygon, polygon_normal, ray_polyhedron_hits
-from .lights import Light
-from .scene import Camera, Scene, Surface, face_offsets
+from .geometry import inside_polygon, polygon_normal
+from . import mesh as mesh_lookup
+from . import pictures
+from .lights import DirectResult, Light, direct_illuminance
+from .mesh import Mesh
+from .rays import DEFAULT_CHUNK, Hit, camera_rays, cast_rays
+from .scene import Camera, Scene
 
 __all__ = [
-    "Hit",
     "Picture",
     "VIEWS",
-    "camera_rays",
-    "cast_rays",
     "face_reflectance",
     "interpolate_indirect",
     "emitted_luminance",
@@ -66,35 +60,6 @@ __all__ = [
 #: the views `render` composes, and that `pictures.write_image` writes as 8-bit.
 VIEWS = ("luminance", "illuminance", "panels")
 
-#: rays per chunk: bounds the (rays x planes) work arrays to tens of MB.
-DEFAULT_CHUNK = 1 << 16
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class Hit:
-    """The nearest surface point along each ray.
-
-    t:           (N,) float, distance along the unit direction; inf for a miss
-    point:       (N, 3) float, the hit point (zeros for a miss)
-    normal:      (N, 3) float, the receiving-side unit normal: outward for a
-                 solid, inward for the room (zeros for a miss)
-    surface:     (N,) int, index into the surfaces cast against, -1 for a miss
-    face:        (N,) int, face index in that polyhedron, -1 for a miss
-    global_face: (N,) int, offsets[surface] + face (see
-                 `nishita_jax.scene.face_offsets`), -1 for a miss
-    """
-
-    t: Float[NDArray, " N"]
-    point: Float[NDArray, "N 3"]
-    normal: Float[NDArray, "N 3"]
-    surface: Int[NDArray, " N"]
-    face: Int[NDArray, " N"]
-    global_face: Int[NDArray, " N"]
-
-    @property
-    def hit(self) -> NDArray:
-        """(N,) bool: the ray met a surface."""
-        return self.surface >= 0
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -130,169 +95,6 @@ class Picture:
 
 
 # ---------------------------------------------------------------------------
-# rays
-
-
-def _subgrid(samples: int) -> tuple[int, int]:
-    """Columns x rows of the per-pixel sample grid: the most nearly square factorisation."""
-    rows = max(r for r in range(1, int(np.sqrt(samples)) + 1) if samples % r == 0)
-    return samples // rows, rows
-
-
-def _camera_frame(camera: Camera) -> tuple[NDArray, NDArray, NDArray]:
-    eye = np.asarray(camera.eye, dtype=np.float64)
-    forward = np.asarray(camera.target, dtype=np.float64) - eye
-    length = np.linalg.norm(forward)
-    if not (np.all(np.isfinite(forward)) and length > 0.0):
-        raise ArgumentError("camera: eye and target must be distinct finite points")
-    forward = forward / length
-    right = np.cross(forward, np.asarray(camera.up, dtype=np.float64))
-    rlength = np.linalg.norm(right)
-    if not (np.isfinite(rlength) and rlength > 1e-9):
-        raise ArgumentError("camera: up must not be parallel to the view direction (target - eye)")
-    right = right / rlength
-    return forward, right, np.cross(right, forward)
-
-
-def camera_rays(camera: Camera, samples: int) -> tuple[Float[NDArray, "R 3"], Float[NDArray, "R 3"]]:
-    """Pinhole rays, R = height * width * samples, pixel-major.
-
-    Ray ``(r * width + c) * samples + s`` goes through sample ``s`` of the
-    pixel in row ``r`` (0 at the top) and column ``c`` (0 at the left).  The
-    field of view ``camera.fov`` (degrees) spans the image's width; pixels are
-    square.  The samples of a pixel sit at the centres of a regular
-    ``k x m`` sub-grid (``k * m = samples``, as square as possible), so one
-    sample is the pixel's centre.  Directions are unit vectors.
-
-    Returns origins (R, 3) (all the eye) and directions (R, 3).
-    """
-    samples = int(samples)
-    if samples < 1:
-        raise ArgumentError(f"samples must be a positive integer, got {samples}")
-    width, height = int(camera.width), int(camera.height)
-    if width < 1 or height < 1:
-        raise ArgumentError(f"camera: width and height must be positive, got {width} x {height}")
-    if not 0.0 < float(camera.fov) < 180.0:
-        raise ArgumentError(f"camera: fov must lie strictly between 0 and 180 degrees, got {camera.fov}")
-    forward, right, up = _camera_frame(camera)
-    half = np.tan(np.radians(float(camera.fov)) / 2.0)
-    k, m = _subgrid(samples)
-    ox = (np.arange(samples) % k + 0.5) / k
-    oy = (np.arange(samples) // k + 0.5) / m
-    col = np.arange(width)[None, :, None] + ox[None, None, :]
-    row = np.arange(height)[:, None, None] + oy[None, None, :]
-    sx = (2.0 * col / width - 1.0) * half
-    sy = (1.0 - 2.0 * row / height) * half * (height / width)
-    sx, sy = np.broadcast_arrays(sx, sy)
-    d = forward + sx.reshape(-1, 1) * right + sy.reshape(-1, 1) * up
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    o = np.broadcast_to(np.asarray(camera.eye, dtype=np.float64), d.shape).copy()
-    return o, d
-
-
-# ---------------------------------------------------------------------------
-# ray casting
-
-
-def _miss(n: int) -> Hit:
-    return Hit(
-        t=np.full(n, np.inf),
-        point=np.zeros((n, 3)),
-        normal=np.zeros((n, 3)),
-        surface=np.full(n, -1, dtype=np.int64),
-        face=np.full(n, -1, dtype=np.int64),
-        global_face=np.full(n, -1, dtype=np.int64),
-    )
-
-
-def _bounding_spheres(surfaces: Sequence[Surface]) -> tuple[NDArray, NDArray]:
-    centres = np.array([s.polyhedron.vertices.mean(axis=0) for s in surfaces])
-    radii = np.array([np.linalg.norm(s.polyhedron.vertices - c, axis=1).max() for s, c in zip(surfaces, centres)])
-    return centres, radii
-
-
-def cast_rays(
-    surfaces: Sequence[Surface],
-    origins: Float[NDArray, "N 3"],
-    directions: Float[NDArray, "N 3"],
-    *,
-    t_min: float = 0.0,
-    chunk: int = DEFAULT_CHUNK,
-) -> Hit:
-    """The nearest visible surface point along each ray ``o + t d``, t > t_min.
-
-    surfaces:   the room (``is_room``, seen from inside, hit where the ray
-                leaves it) and the solids (seen from outside, hit where the ray
-                enters them), in the order global faces are numbered
-    origins:    (N, 3) float
-    directions: (N, 3) float, need not be unit (t is then in units of |d|)
-
-    A ray that starts inside a solid never hits that solid (it would only
-    see its faces from behind); a ray that meets nothing is a miss (t = inf,
-    indices -1).  Polyhedra are closed sets: a ray running in the plane of a
-    face hits the next face at its edge.  Where two surfaces are hit at the
-    same t, the first in the sequence wins.  Hit points are projected onto
-    the plane of the face they lie on.
-
-    Each solid is tested only against the rays that pass through its
-    bounding sphere, so the cost grows with the rays that come near it.
-    """
-    origins = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
-    directions = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
-    if origins.shape != directions.shape:
-        raise ArgumentError(f"origins {origins.shape} and directions {directions.shape} differ in shape")
-    n = len(origins)
-    if not surfaces or n == 0:
-        return _miss(n)
-    offsets = face_offsets(surfaces)
-    planes = np.concatenate([s.polyhedron.planes for s in surfaces])
-    plane_surface = np.repeat(np.arange(len(surfaces)), np.diff(offsets))
-    flip = np.where(np.array([s.is_room for s in surfaces])[plane_surface], -1.0, 1.0)
-    centres, radii = _bounding_spheres(surfaces)
-    t = np.full(n, np.inf)
-    gf = np.full(n, -1, dtype=np.int64)
-    chunk = max(1, int(chunk))
-    solid = ~np.array([s.is_room for s in surfaces])
-    # relative to the scene's middle, so that far-off coordinates lose no digits in the cull
-    ref = centres.mean(axis=0)
-    centres = centres - ref
-    cc = np.einsum("ij,ij->i", centres, centres)
-    r2 = (radii * (1.0 + 1e-6)) ** 2  # generous: the cull must never drop a hit
-    for lo in range(0, n, chunk):
-        sl = slice(lo, min(n, lo + chunk))
-        o, d = origins[sl], directions[sl]
-        t_best, g_best = t[sl], gf[sl]  # views: updated in place
-        orel = o - ref
-        # bounding-sphere cull of all solids at once, by dot products only:
-        # |c - o|^2, (c - o).d and the squared distance of c from the ray's line
-        dd = np.einsum("ij,ij->i", d, d)
-        occ = cc[None, :] - 2.0 * (orel @ centres.T) + np.einsum("ij,ij->i", orel, orel)[:, None]
-        along = d @ centres.T - np.einsum("ij,ij->i", orel, d)[:, None]
-        miss2 = occ - along**2 / np.where(dd > 0.0, dd, 1.0)[:, None]
-        near = ((miss2 <= r2[None, :]) & ((along > 0.0) | (occ <= r2[None, :])) & (dd > 0.0)[:, None]).T
-        for s, surf in enumerate(surfaces):
-            idx = np.flatnonzero(near[s]) if solid[s] else np.arange(len(o))
-            if not len(idx):
-                continue
-            th, fh = ray_polyhedron_hits(surf.polyhedron.planes, o[idx], d[idx], from_inside=surf.is_room)
-            better = (th > t_min) & (th < t_best[idx])
-            t_best[idx[better]] = th[better]
-            g_best[idx[better]] = offsets[s] + fh[better]
-    hit = gf >= 0
-    t = np.where(hit, t, np.inf)
-    g = np.where(hit, gf, 0)
-    surface = np.where(hit, plane_surface[g], -1)
-    face = np.where(hit, g - offsets[:-1][np.where(hit, surface, 0)], -1)
-    point = np.where(hit[:, None], origins + np.where(hit, t, 0.0)[:, None] * directions, 0.0)
-    plane = planes[g]
-    # back onto the face's plane: the rounding of o + t d is off it by ~|o| eps
-    off_plane = np.einsum("ij,ij->i", point, plane[:, :3]) + plane[:, 3]
-    point = np.where(hit[:, None], point - off_plane[:, None] * plane[:, :3], 0.0)
-    normal = np.where(hit[:, None], flip[g][:, None] * plane[:, :3], 0.0)
-    return Hit(t=t, point=point, normal=normal, surface=surface, face=face, global_face=gf)
-
-
-# ---------------------------------------------------------------------------
 # reflectance and indirect light at hit points
 
 
@@ -325,21 +127,13 @@ def _hit_reflectance(scene: Scene, hit: Hit, face_rho: NDArray) -> NDArray:
     return rho
 
 
-def _mesh_api() -> Any:
-    try:
-        from . import mesh as mesh_module
-    except ImportError as exc:  # pragma: no cover - until nishita_jax.mesh exists
-        raise ArgumentError(f"indirect light needs nishita_jax.mesh ({exc}); pass lookup=") from None
-    return mesh_module
-
-
 def interpolate_indirect(
-    mesh: Any,
+    mesh: Mesh,
     values: Float[NDArray, " n"],
     global_face: Int[NDArray, " N"],
     points: Float[NDArray, "N 3"],
     *,
-    lookup: Any = None,
+    lookup: MeshLookup | None = None,
 ) -> Float[NDArray, " N"]:
     """Indirect illuminance at points by eqs. (11)-(13) on their face's mesh.
 
@@ -352,7 +146,7 @@ def interpolate_indirect(
 
     Points on a face without mesh points (or on none) get 0.
     """
-    api = _mesh_api() if lookup is None else lookup
+    api = mesh_lookup if lookup is None else lookup
     values = np.asarray(values, dtype=np.float64)
     global_face = np.asarray(global_face, dtype=np.int64)
     out = np.zeros(len(global_face))
@@ -395,14 +189,6 @@ def emitted_luminance(
 # render
 
 
-def _default_direct() -> Callable[..., Any]:
-    try:
-        from .lights import direct_illuminance
-    except ImportError as exc:  # pragma: no cover - until nishita_jax.shadows exists
-        raise ArgumentError(f"direct light needs nishita_jax.shadows ({exc}); pass direct_fn=") from None
-    return direct_illuminance
-
-
 def _pixel_mode(f: NDArray) -> NDArray:
     """The most frequent value along the last axis (first one on ties)."""
     counts = np.zeros(f.shape, dtype=np.int64)
@@ -420,17 +206,158 @@ def _show_progress(progress: bool | None) -> bool:
     return bool(progress)
 
 
+class MeshLookup(Protocol):
+    """What the indirect lookup reads of a mesh (`nishita_jax.mesh` provides it; tests pass their own)."""
+
+    def mesh_face_of(self, mesh: Mesh, global_face: Int[NDArray, " N"]) -> Int[NDArray, " N"]: ...
+
+    def interpolation_weights(self, mesh: Mesh, face: Int[NDArray, " N"], points: Float[NDArray, "N 3"]
+                              ) -> tuple[Int[NDArray, "N 4"], Float[NDArray, "N 4"]]: ...
+
+
+#: direct_fn(points, normals, lights, occluders, *, owner, length_scale, shadows) -> an object with .total (N,)
+DirectFn = Callable[..., DirectResult]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Light:
+    """What the shading of a chunk of rays needs besides the rays (see `render`)."""
+
+    scene: Scene
+    mesh: Mesh | None
+    indirect: Float[NDArray, " n"] | None
+    unshadowed: Float[NDArray, " n"] | None
+    direct_fn: DirectFn
+    lookup: MeshLookup
+    face_rho: Float[NDArray, " F"]
+
+
+@dataclasses.dataclass(eq=False)
+class _Samples:
+    """Per ray sample: what it hit and the light there (filled chunk by chunk)."""
+
+    direct: Float[NDArray, " R"]
+    indirect: Float[NDArray, " R"]
+    free: Float[NDArray, " R"] | None
+    rho: Float[NDArray, " R"]
+    depth: Float[NDArray, " R"]
+    face: Int[NDArray, " R"]
+    glow: Float[NDArray, " R"]
+
+    @classmethod
+    def empty(cls, r: int, with_free: bool) -> "_Samples":
+        return cls(np.zeros(r), np.zeros(r), np.zeros(r) if with_free else None, np.zeros(r), np.zeros(r),
+                   np.full(r, -1, dtype=np.int64), np.zeros(r))
+
+
+def _check_render(scene: Scene, mesh: Mesh | None, indirect_at_points: NDArray | None, view: str,
+                  indirect_unshadowed: NDArray | None) -> Camera:
+    if view not in VIEWS:
+        raise ArgumentError(f"view must be one of {', '.join(VIEWS)}; got {view!r}")
+    if scene.camera is None:
+        raise ArgumentError("camera: the scene has no [camera] table to render")
+    if view == "panels" and indirect_unshadowed is None:
+        raise ArgumentError("view 'panels' needs indirect_unshadowed (the interreflection solved without shadows)")
+    if mesh is not None:
+        if indirect_at_points is None:
+            raise ArgumentError("indirect_at_points is required when a mesh is given")
+        for name, arr in (("indirect_at_points", indirect_at_points), ("indirect_unshadowed", indirect_unshadowed)):
+            if arr is not None:
+                a = np.asarray(arr, dtype=np.float64)
+                if a.shape != (mesh.n,) or not np.all(np.isfinite(a)):
+                    raise ArgumentError(f"{name} must be {mesh.n} finite values (one per mesh point), got shape {a.shape}")
+    return scene.camera
+
+
+def _shade_chunk(light: _Light, origins: NDArray, directions: NDArray, lo: int, out: _Samples, seconds: dict[str, float],
+                 chunk: int) -> None:
+    """Cast one chunk of rays (starting at sample `lo`) and fill `out` for it."""
+    scene = light.scene
+    length_scale = scene.length_scale
+    sl = slice(lo, lo + len(origins))
+    t0 = time.perf_counter()
+    hit = cast_rays(scene.surfaces, origins, directions, chunk=chunk)
+    out.glow[sl] = emitted_luminance(scene.lights, origins, directions, hit.t, length_scale=length_scale)
+    seconds["rays"] += time.perf_counter() - t0
+    on = np.flatnonzero(hit.hit)
+    idx = lo + on
+    out.face[sl] = hit.global_face
+    out.depth[idx] = hit.t[on]
+    if not len(on):
+        return
+    p, nrm = hit.point[on], hit.normal[on]
+    first_solid = 1 if scene.room is not None else 0
+    owner = np.where(hit.surface[on] >= first_solid, hit.surface[on] - first_solid, -1)
+    t0 = time.perf_counter()
+    if scene.lights:
+        occluders = [s.polyhedron for s in scene.solids]
+        res = light.direct_fn(p, nrm, scene.lights, occluders, owner=owner, length_scale=length_scale, shadows=True)
+        out.direct[idx] = np.asarray(res.total, dtype=np.float64)
+        if out.free is not None:
+            # Fig. 5(e) lower left: the same (shadowed) direct light, with the
+            # interreflection solved without shadow functions (v_ij = 1)
+            out.free[idx] = out.direct[idx]
+    seconds["direct"] += time.perf_counter() - t0
+    t0 = time.perf_counter()
+    if light.mesh is not None:
+        gf = hit.global_face[on]
+        out.indirect[idx] = interpolate_indirect(light.mesh, light.indirect, gf, p, lookup=light.lookup)
+        if out.free is not None:
+            out.free[idx] += interpolate_indirect(light.mesh, light.unshadowed, gf, p, lookup=light.lookup)
+    seconds["indirect"] += time.perf_counter() - t0
+    t0 = time.perf_counter()
+    out.rho[idx] = _hit_reflectance(scene, hit, light.face_rho)[on]
+    seconds["shading"] += time.perf_counter() - t0
+
+
+def _pixels(out: _Samples, shape: tuple[int, int, int]) -> dict[str, NDArray | None]:
+    """The per-pixel fields of a `Picture`: means over each pixel's samples."""
+
+    def mean(a: NDArray) -> NDArray:
+        return a.reshape(shape).mean(axis=-1)
+
+    total = out.direct + out.indirect
+    nhit = (out.face >= 0).reshape(shape).sum(axis=-1)
+    return dict(
+        luminance=mean(out.rho * total / np.pi + out.glow),
+        illuminance=mean(total),
+        direct=mean(out.direct),
+        indirect=mean(out.indirect),
+        face_id=_pixel_mode(out.face.reshape(shape)),
+        depth=np.where(nhit > 0, out.depth.reshape(shape).sum(axis=-1) / np.maximum(nhit, 1), 0.0),
+        unshadowed=mean(out.free) if out.free is not None else None,
+    )
+
+
+def _metadata(scene: Scene, camera: Camera, samples: int, view: str, scale: dict, seconds: dict[str, float]) -> dict:
+    return {
+        "scene": scene.name,
+        "camera": {
+            "eye": [float(x) for x in camera.eye],
+            "target": [float(x) for x in camera.target],
+            "up": [float(x) for x in camera.up],
+            "fov": float(camera.fov),
+            "width": int(camera.width),
+            "height": int(camera.height),
+        },
+        "samples": samples,
+        "view": view,
+        "scale": scale,
+        "seconds": seconds,
+    }
+
+
 def render(
     scene: Scene,
-    mesh: Any,
+    mesh: Mesh | None,
     indirect_at_points: Float[NDArray, " n"] | None,
     *,
     view: str = "luminance",
     samples: int | None = None,
-    direct_fn: Callable[..., Any] | None = None,
+    direct_fn: DirectFn | None = None,
     progress: bool | None = None,
     indirect_unshadowed: Float[NDArray, " n"] | None = None,
-    lookup: Any = None,
+    lookup: MeshLookup | None = None,
     chunk: int = DEFAULT_CHUNK,
     isolux: bool = False,
 ) -> Picture:
@@ -455,122 +382,23 @@ def render(
     lookup:              the mesh lookup functions (default `nishita_jax.mesh`)
     chunk:               rays per chunk (memory bound)
     """
-    if view not in VIEWS:
-        raise ArgumentError(f"view must be one of {', '.join(VIEWS)}; got {view!r}")
-    camera = scene.camera
-    if camera is None:
-        raise ArgumentError("camera: the scene has no [camera] table to render")
+    camera = _check_render(scene, mesh, indirect_at_points, view, indirect_unshadowed)
     samples = int(camera.samples if samples is None else samples)
-    if view == "panels" and indirect_unshadowed is None:
-        raise ArgumentError("view 'panels' needs indirect_unshadowed (the interreflection solved without shadows)")
-    if mesh is not None:
-        for name, arr in (("indirect_at_points", indirect_at_points), ("indirect_unshadowed", indirect_unshadowed)):
-            if arr is None and name == "indirect_at_points":
-                raise ArgumentError("indirect_at_points is required when a mesh is given")
-            if arr is not None:
-                a = np.asarray(arr, dtype=np.float64)
-                if a.shape != (mesh.n,) or not np.all(np.isfinite(a)):
-                    raise ArgumentError(f"{name} must be {mesh.n} finite values (one per mesh point), got shape {a.shape}")
-    direct_fn = _default_direct() if direct_fn is None else direct_fn
-    if mesh is not None and lookup is None:
-        lookup = _mesh_api()
-
     t_start = time.perf_counter()
     seconds = {"rays": 0.0, "direct": 0.0, "indirect": 0.0, "shading": 0.0}
     t0 = time.perf_counter()
     origins, directions = camera_rays(camera, samples)
     seconds["rays"] += time.perf_counter() - t0
-    surfaces = scene.surfaces
-    face_rho = face_reflectance(scene) if surfaces else np.zeros(0)
-    occluders = [s.polyhedron for s in scene.solids]
-    first_solid = 1 if scene.room is not None else 0
-    length_scale = scene.length_scale
-    want_free = indirect_unshadowed is not None
-
+    light = _Light(scene, mesh, indirect_at_points, indirect_unshadowed, direct_illuminance if direct_fn is None else direct_fn,
+                   mesh_lookup if lookup is None else lookup, face_reflectance(scene) if scene.surfaces else np.zeros(0))
     r = len(origins)
-    direct = np.zeros(r)
-    indirect = np.zeros(r)
-    free = np.zeros(r) if want_free else None
-    rho = np.zeros(r)
-    depth = np.zeros(r)
-    gface = np.full(r, -1, dtype=np.int64)
-    glow = np.zeros(r)
-
-    starts = range(0, r, max(1, int(chunk)))
-    from tqdm.auto import tqdm
-
-    for lo in tqdm(starts, desc="render", unit="chunk", disable=not _show_progress(progress)):
-        sl = slice(lo, min(r, lo + chunk))
-        t0 = time.perf_counter()
-        hit = cast_rays(surfaces, origins[sl], directions[sl], chunk=chunk)
-        glow[sl] = emitted_luminance(scene.lights, origins[sl], directions[sl], hit.t, length_scale=length_scale)
-        seconds["rays"] += time.perf_counter() - t0
-        on = np.flatnonzero(hit.hit)
-        idx = lo + on
-        gface[sl] = hit.global_face
-        depth[idx] = hit.t[on]
-        if not len(on):
-            continue
-        p, nrm = hit.point[on], hit.normal[on]
-        owner = np.where(hit.surface[on] >= first_solid, hit.surface[on] - first_solid, -1)
-        t0 = time.perf_counter()
-        if scene.lights:
-            res = direct_fn(p, nrm, scene.lights, occluders, owner=owner, length_scale=length_scale, shadows=True)
-            direct[idx] = np.asarray(res.total, dtype=np.float64)
-            if want_free:
-                # Fig. 5(e) lower left: the same (shadowed) direct light, with the
-                # interreflection solved without shadow functions (v_ij = 1)
-                free[idx] = direct[idx]
-        seconds["direct"] += time.perf_counter() - t0
-        t0 = time.perf_counter()
-        if mesh is not None:
-            gf = hit.global_face[on]
-            indirect[idx] = interpolate_indirect(mesh, indirect_at_points, gf, p, lookup=lookup)
-            if want_free:
-                free[idx] += interpolate_indirect(mesh, indirect_unshadowed, gf, p, lookup=lookup)
-        seconds["indirect"] += time.perf_counter() - t0
-        t0 = time.perf_counter()
-        rho[idx] = _hit_reflectance(scene, hit, face_rho)[on]
-        seconds["shading"] += time.perf_counter() - t0
-
+    out = _Samples.empty(r, indirect_unshadowed is not None)
+    chunk = max(1, int(chunk))
+    for lo in tqdm(range(0, r, chunk), desc="render", unit="chunk", disable=not _show_progress(progress)):
+        _shade_chunk(light, origins[lo : lo + chunk], directions[lo : lo + chunk], lo, out, seconds, chunk)
     t0 = time.perf_counter()
-    h, w = int(camera.height), int(camera.width)
-    shape = (h, w, samples)
-
-    def mean(a: NDArray) -> NDArray:
-        return a.reshape(shape).mean(axis=-1)
-
-    total = direct + indirect
-    hits = (gface >= 0).reshape(shape)
-    nhit = hits.sum(axis=-1)
-    pixel_depth = np.where(nhit > 0, depth.reshape(shape).sum(axis=-1) / np.maximum(nhit, 1), 0.0)
-    fields = dict(
-        luminance=mean(rho * total / np.pi + glow),
-        illuminance=mean(total),
-        direct=mean(direct),
-        indirect=mean(indirect),
-        face_id=_pixel_mode(gface.reshape(shape)),
-        depth=pixel_depth,
-        unshadowed=mean(free) if want_free else None,
-    )
-    from . import pictures
-
+    fields = _pixels(out, (int(camera.height), int(camera.width), samples))
     rgb, scale = pictures.compose(fields, view, isolux=isolux)
     seconds["compose"] = time.perf_counter() - t0
     seconds["total"] = time.perf_counter() - t_start
-    metadata = {
-        "scene": scene.name,
-        "camera": {
-            "eye": [float(x) for x in camera.eye],
-            "target": [float(x) for x in camera.target],
-            "up": [float(x) for x in camera.up],
-            "fov": float(camera.fov),
-            "width": w,
-            "height": h,
-        },
-        "samples": samples,
-        "view": view,
-        "scale": scale,
-        "seconds": seconds,
-    }
-    return Picture(rgb=rgb, view=view, metadata=metadata, **fields)
+    return Picture(rgb=rgb, view=view, metadata=_metadata(scene, camera, samples, view, scale, seconds), **fields)

@@ -19,6 +19,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from nishita_jax.errors import ArgumentError
+from nishita_jax import rays as Y
 from nishita_jax import render as R
 from nishita_jax.geometry import box_polyhedron
 from nishita_jax.scene import Camera, Patch, PointLight, Scene, Surface, face_offsets
@@ -174,7 +175,7 @@ def wall_scene(solids=(), patches=(), light=(2.0, 2.0, 1.5), intensity=800.0, wi
 
 def wall_hits(scene, samples):
     """Hit points of the camera's rays on the plane x = 4, computed directly."""
-    o, d = R.camera_rays(scene.camera, samples)
+    o, d = Y.camera_rays(scene.camera, samples)
     t = (ROOM_HI[0] - o[:, 0]) / d[:, 0]
     return o + t[:, None] * d, t
 
@@ -205,7 +206,7 @@ def get_direct(kind, boxes=()):
 
 def test_camera_rays_pinhole_geometry():
     cam = Camera(eye=np.array([1.0, 2.0, 3.0]), target=np.array([1.0, 7.0, 3.0]), up=np.array([0.0, 0.0, 2.0]), fov=90.0, width=5, height=3)
-    o, d = R.camera_rays(cam, 1)
+    o, d = Y.camera_rays(cam, 1)
     assert o.shape == d.shape == (15, 3)
     np.testing.assert_allclose(np.linalg.norm(d, axis=1), 1.0, rtol=0, atol=1e-15)
     np.testing.assert_array_equal(o, np.broadcast_to(cam.eye, (15, 3)))
@@ -222,8 +223,8 @@ def test_camera_rays_pinhole_geometry():
 @pytest.mark.parametrize("samples", [1, 2, 4, 6, 9])
 def test_camera_samples_are_a_subgrid_centred_on_the_pixel(samples):
     cam = Camera(eye=np.zeros(3), target=np.array([1.0, 0, 0]), up=np.array([0, 0, 1.0]), fov=50.0, width=4, height=3)
-    _, d1 = R.camera_rays(cam, 1)
-    _, ds = R.camera_rays(cam, samples)
+    _, d1 = Y.camera_rays(cam, 1)
+    _, ds = Y.camera_rays(cam, samples)
     # image-plane coordinates (distance 1 along the view axis)
     p1 = d1[:, 1:] / d1[:, :1]
     ps = (ds[:, 1:] / ds[:, :1]).reshape(12, samples, 2)
@@ -247,9 +248,9 @@ def test_camera_samples_are_a_subgrid_centred_on_the_pixel(samples):
 def test_bad_cameras_are_refused(kwargs, match):
     base = dict(eye=np.zeros(3), target=np.array([1.0, 0, 0]), up=np.array([0, 0, 1.0]), fov=60.0, width=4, height=3)
     with pytest.raises(ArgumentError, match=match):
-        R.camera_rays(Camera(**{**base, **kwargs}), 1)
+        Y.camera_rays(Camera(**{**base, **kwargs}), 1)
     with pytest.raises(ValueError, match="samples"):
-        R.camera_rays(Camera(**base), 0)
+        Y.camera_rays(Camera(**base), 0)
 
 
 # ---------------------------------------------------------------------------
@@ -281,7 +282,7 @@ def test_cast_rays_matches_slab_reference(rng, with_room):
     o = rng.uniform(ROOM_LO + 0.01, ROOM_HI - 0.01, (n, 3))
     d = rng.normal(size=(n, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    hit = R.cast_rays(surf, o, d, chunk=97)  # odd chunk: exercises the chunk seams
+    hit = Y.cast_rays(surf, o, d, chunk=97)  # odd chunk: exercises the chunk seams
     t_ref, s_ref, f_ref = reference_hits(room_box, boxes, o, d)
     np.testing.assert_array_equal(hit.surface, s_ref)
     np.testing.assert_array_equal(hit.face, f_ref)
@@ -321,7 +322,7 @@ def test_misses_and_rays_from_inside_a_solid():
         ]
     )
     d = np.array([[1, 0, 0], [0, 0, -1], [1, 0, 0], [-1, 0, 0], [-1, 0, 0], [1, 0, 0], [-1, 0, 0], [-1, 0, 0], [-1, 0, 0]], dtype=float)
-    hit = R.cast_rays(box, o, d)
+    hit = Y.cast_rays(box, o, d)
     assert list(hit.surface) == [-1] * 6 + [0] * 3
     assert list(hit.face) == [-1] * 6 + [1] * 3 and np.all(hit.t[6:] == 1.0)
     assert np.all(np.isinf(hit.t[:6]))
@@ -329,16 +330,16 @@ def test_misses_and_rays_from_inside_a_solid():
         assert np.all(np.isfinite(a))
     # from inside a solid, the room beyond is still seen (the solid is culled, not the ray)
     room = Surface("room", box_polyhedron([-3, -3, -3], [3, 3, 3]), ("w",) * 6, is_room=True)
-    hit = R.cast_rays([room] + box, o[:1], d[:1])
+    hit = Y.cast_rays([room] + box, o[:1], d[:1])
     assert hit.surface[0] == 0 and hit.face[0] == 1 and hit.t[0] == 2.5
     # no surfaces and no rays
-    assert np.all(R.cast_rays([], o, d).surface == -1)
-    assert R.cast_rays(box, np.zeros((0, 3)), np.zeros((0, 3))).t.shape == (0,)
+    assert np.all(Y.cast_rays([], o, d).surface == -1)
+    assert Y.cast_rays(box, np.zeros((0, 3)), np.zeros((0, 3))).t.shape == (0,)
 
 
 def test_a_room_seen_from_outside_shows_its_far_faces():
     room = Surface("room", box_polyhedron([0, 0, 0], [1, 1, 1]), ("w",) * 6, is_room=True)
-    hit = R.cast_rays([room], np.array([[-1.0, 0.5, 0.5], [-1.0, 3.0, 0.5]]), np.array([[1.0, 0, 0], [1.0, 0, 0]]))
+    hit = Y.cast_rays([room], np.array([[-1.0, 0.5, 0.5], [-1.0, 3.0, 0.5]]), np.array([[1.0, 0, 0], [1.0, 0, 0]]))
     assert list(hit.face) == [1, -1] and hit.t[0] == 2.0
     np.testing.assert_array_equal(hit.normal[0], [-1, 0, 0])
 
@@ -370,9 +371,9 @@ def test_cast_rays_is_invariant_under_similarity(motion):
     o = rng.uniform(ROOM_LO + 0.01, ROOM_HI - 0.01, (60, 3))
     d = rng.normal(size=(60, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    ref = R.cast_rays(surf, o, d)
+    ref = Y.cast_rays(surf, o, d)
     moved = [dataclasses.replace(s, polyhedron=s.polyhedron.transformed(rot, offset, scale)) for s in surf]
-    hit = R.cast_rays(moved, scale * o @ rot.T + offset, d @ rot.T)
+    hit = Y.cast_rays(moved, scale * o @ rot.T + offset, d @ rot.T)
     np.testing.assert_array_equal(hit.global_face, ref.global_face)
     np.testing.assert_allclose(hit.t, scale * ref.t, rtol=1e-9)
     np.testing.assert_allclose(hit.point, scale * ref.point @ rot.T + offset, atol=1e-9 * scale * 10 + 1e-9 * np.abs(offset).max())
@@ -432,7 +433,7 @@ def test_pixel_in_an_umbra_gets_only_indirect_light(direct_kind, mesh_kind):
     umbra = shadowed.all(axis=-1) & on_wall
     lit = ~shadowed.any(axis=-1) & on_wall
     # hits on the wall that no sample of the box's silhouette covers
-    hit = R.cast_rays(scene.surfaces, *R.camera_rays(scene.camera, 4))
+    hit = Y.cast_rays(scene.surfaces, *Y.camera_rays(scene.camera, 4))
     clear = (hit.global_face == WALL_FACE).reshape(18, 24, 4).all(axis=-1)
     assert (umbra & clear).sum() >= 4 and (lit & clear).sum() > 100
     m = umbra & clear
@@ -492,7 +493,7 @@ def test_patch_reflectance_and_owner_and_unshadowed():
         scene, mesh, np.full(mesh.n, 7.0), direct_fn=make_fake_direct([box], calls), lookup=grid_lookup(),
         view="panels", indirect_unshadowed=np.full(mesh.n, 9.0),
     )
-    hit = R.cast_rays(scene.surfaces, *R.camera_rays(scene.camera, 1))
+    hit = Y.cast_rays(scene.surfaces, *Y.camera_rays(scene.camera, 1))
     on = hit.hit
     inside = (hit.global_face == WALL_FACE) & (np.abs(hit.point[:, 1] - 2.0) < 0.5) & (np.abs(hit.point[:, 2] - 1.5) < 0.5)
     rho = np.where(inside, 0.1, np.where(hit.surface == 1, 0.3, 0.6)).reshape(18, 24)
@@ -523,7 +524,7 @@ def test_a_patch_on_the_second_of_two_coplanar_faces_is_drawn():
     })
     assert scene.patches[0].faces == (scene.face_offsets()[2] + 5,)
     down = np.array([[0, 0, -1.0]] * 3)
-    hit = R.cast_rays(scene.surfaces, np.array([[3.0, 1.5, 2.0], [1.0, 1.5, 2.0], [2.6, 1.5, 2.0]]), down)
+    hit = Y.cast_rays(scene.surfaces, np.array([[3.0, 1.5, 2.0], [1.0, 1.5, 2.0], [2.6, 1.5, 2.0]]), down)
     np.testing.assert_array_equal(R._hit_reflectance(scene, hit, R.face_reflectance(scene)), [0.1, 0.4, 0.4])
 
 
@@ -594,7 +595,7 @@ def test_area_and_polyhedron_sources_are_seen_in_the_luminance_view():
 
     pic = R.render(scene, None, None, direct_fn=point_only)
     p, t = wall_hits(scene, 1)
-    o, d = R.camera_rays(scene.camera, 1)
+    o, d = Y.camera_rays(scene.camera, 1)
     in_lamp = (np.abs(p[:, 1] - 2.0) < 0.5) & (np.abs(p[:, 2] - 1.5) < 0.3)
     cube_t = np.array([slab(oo, dd, np.array([3.0, 2.7, 1.0]), np.array([3.2, 2.9, 1.2])) for oo, dd in zip(o, d)])
     in_cube = (cube_t[:, 0] < cube_t[:, 2]) & (cube_t[:, 0] > 0) & (cube_t[:, 0] < t)

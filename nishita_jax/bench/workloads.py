@@ -21,7 +21,7 @@ from ..examples import load_example
 from ..examples.builders import behind_sources, inside_solids, peer_compatible, points_scene, surface_grid_scene
 from ..export import export_mitsuba, export_radiance, run_mitsuba, run_radiance
 from ..mesh import default_width
-from ..render import camera_rays, cast_rays
+from ..rays import camera_rays, cast_rays
 from ..scene import Scene
 from ..sensors import scene_targets
 from ..stats import JSONValue
