@@ -12,15 +12,8 @@ import importlib as _importlib
 from .batch import BatchResult, solve_batch
 from .examples import example_names, example_path, load_example
 from .errors import ArgumentError, GeometryError, IESError, InputError, InternalError, NishitaError, SceneError, UsageError
-from .formfactor import (
-    AbstractFormFactors,
-    DenseFormFactors,
-    TiledFormFactors,
-    gather_matrix,
-    make_operator,
-    mesh_gather_matrix,
-    mesh_operator,
-)
+from .formfactor import AbstractFormFactors, DenseFormFactors, TiledFormFactors, make_operator, mesh_operator
+from .gather import gather_matrix, mesh_gather_matrix
 from .nearfield import mesh_positions
 from .geometry import ConvexPolyhedron, box_polyhedron, hull_polyhedron
 from .ies import Photometry, load_ies, parse_ies

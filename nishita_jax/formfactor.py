@@ -66,17 +66,14 @@ import jax.numpy as jnp
 import numpy as np
 from numpy.typing import DTypeLike
 
-from ._types import Array, Bool, Float, Int, NDArray
+from ._types import Array, Float, Int, NDArray
 from .errors import ArgumentError
 from .mesh import Mesh
+from .precision import check_float
 from .nearfield import (
     NEAR_FIELD_CELLS,
-    CellPieces,
     NearField,
     check_mesh_arrays,
-    check_target_arrays,
-    gather_exact_pairs,
-    kernel_r2_min,
     length_scale_of,
     mesh_cells,
     mesh_positions,
@@ -93,8 +90,10 @@ __all__ = [
     "TiledFormFactors",
     "make_operator",
     "mesh_operator",
-    "gather_matrix",
-    "mesh_gather_matrix",
+    "kernel_centre",
+    "kernel_arrays",
+    "Rows",
+    "Cols",
 ]
 
 #: byte size of one (tile, n) block of G in the tiled product.
@@ -143,12 +142,12 @@ def _unpack_bits(bits: Int[Array, "t nb"], bitorder: str) -> Int[Array, "t 8nb"]
     return out.reshape(bits.shape[0], bits.shape[1] * 8)
 
 
-def _centre(points: Float[NDArray, "n 3"]) -> Float[NDArray, " 3"]:
+def kernel_centre(points: Float[NDArray, "n 3"]) -> Float[NDArray, " 3"]:
     """The centre of the points' bounding box, about which the kernel's positions are taken."""
     return 0.5 * (points.min(axis=0) + points.max(axis=0)) if len(points) else np.zeros(3)
 
 
-def _soa(points: Float[NDArray, "n 3"], normals: Float[NDArray, "n 3"], area: Float[NDArray, " n"],
+def kernel_arrays(points: Float[NDArray, "n 3"], normals: Float[NDArray, "n 3"], area: Float[NDArray, " n"],
          r2_min: Float[NDArray, " n"], centre: Float[NDArray, " 3"], scale: float, dtype: np.dtype) -> tuple[Rows, Cols]:
     """The kernel's rows and cols, centred and divided by the scene's size, in `dtype`."""
     p = (points - centre) / scale
@@ -388,19 +387,6 @@ def _available_bytes() -> int:
     return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES"))
 
 
-def _default_dtype() -> type:
-    return jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
-
-
-def _working_dtype(dtype: DTypeLike | None) -> np.dtype:
-    dtype = jnp.dtype(_default_dtype() if dtype is None else dtype)
-    if dtype not in (jnp.dtype(jnp.float32), jnp.dtype(jnp.float64)):
-        raise ArgumentError(f"dtype must be float32 or float64, got {dtype}")
-    if dtype == jnp.dtype(jnp.float64) and not jax.config.jax_enable_x64:
-        raise ArgumentError("dtype float64 needs jax_enable_x64 (set JAX_ENABLE_X64=1)")
-    return dtype
-
-
 def _choose_kind(kind: str | None, n: int, dtype: np.dtype, memory_budget_bytes: int | None) -> str:
     """'dense' when three n x n arrays of dtype fit in the budget (default half the memory available)."""
     if kind is None:
@@ -466,7 +452,7 @@ class _Inputs:
 def _build_dense(inp: _Inputs, cap: bool) -> tuple[Float[Array, "n n"], Float[NDArray, " n"], int]:
     """(G, its row sums before the cap, its bytes)."""
     vis, n = inp.visibility, inp.n
-    rows, cols = _soa(inp.points, inp.normals, inp.area, inp.near_field.r2_min, inp.centre, inp.scale, inp.dtype)
+    rows, cols = kernel_arrays(inp.points, inp.normals, inp.area, inp.near_field.r2_min, inp.centre, inp.scale, inp.dtype)
     bits = None if vis.all_visible else jnp.asarray(vis.bits)
     matrix, sums = _dense_matrix(
         rows, cols, bits, *inp.near(), bitorder=vis.bitorder, all_visible=vis.all_visible, n=n, cap=cap
@@ -486,7 +472,7 @@ def _build_tiled(inp: _Inputs, tile: int, cap: bool) -> tuple[_TiledArrays, Floa
     # padding points sit at the centre with zero normal and area: their
     # rows and columns of G vanish
     p_pad = np.concatenate([inp.points, np.tile(inp.centre, (pad, 1))])
-    rows, cols = _soa(
+    rows, cols = kernel_arrays(
         p_pad, padded(inp.normals), padded(inp.area), padded(inp.near_field.r2_min), inp.centre, inp.scale, inp.dtype
     )
     bits = None
@@ -532,9 +518,9 @@ def make_operator(points: Float[NDArray, "n 3"], normals: Float[NDArray, "n 3"],
         raise ArgumentError(f"near_field must be a NearField, got {type(near_field).__name__}")
     if near_field.n != n:
         raise ArgumentError(f"near_field is for {near_field.n} points, the mesh has {n}")
-    dtype = _working_dtype(dtype)
+    dtype = check_float(dtype)
     kind = _choose_kind(kind, n, dtype, memory_budget_bytes)
-    inp = _Inputs(points, normals, area, check_visibility(visibility, n), near_field, _centre(points),
+    inp = _Inputs(points, normals, area, check_visibility(visibility, n), near_field, kernel_centre(points),
                   length_scale_of(points), dtype)
     if kind == "dense":
         matrix, sums, memory = _build_dense(inp, cap_row_sums)
@@ -565,53 +551,4 @@ def mesh_operator(mesh: Mesh, visibility: PackedVisibility, *, c: float = NEAR_F
     return make_operator(
         pos, mesh.normals, mesh.area, visibility, nf, memory_budget_bytes=memory_budget_bytes,
         dtype=dtype, kind=kind, tile=tile, cap_row_sums=cap_row_sums,
-    )
-
-
-# --------------------------------------------------------------------------
-# gathering at sensors and grid points
-
-
-@jax.jit
-def _gather_kernel(rows: Rows, cols: Cols, visible: Bool[Array, "S n"]) -> Float[Array, "S n"]:
-    return jnp.where(visible, pair_factors(rows, cols), 0.0)
-
-
-def gather_matrix(targets: Float[NDArray, "S 3"], target_normals: Float[NDArray, "S 3"], points: Float[NDArray, "n 3"],
-                  normals: Float[NDArray, "n 3"], area: Float[NDArray, " n"], visible: Bool[NDArray, "S n"],
-                  cell_polygons: Float[NDArray, "P K 3"], cell_counts: Int[NDArray, " P"], cell_size: Float[NDArray, " n"],
-                  *, c: float = NEAR_FIELD_CELLS, cell_owner: Int[NDArray, " P"] | None = None) -> Float[NDArray, "S n"]:
-    """(S, n) float64 form factors from sensor or grid points to the mesh points.
-
-    The indirect illuminance at target s is (gather @ (rho * E))[s].  The mesh
-    arrays are as for `nearfield.near_field`.  The same point formula as G,
-    with the exact factor of what point j stands for where the target is
-    closer than c * cell_size_j (`nearfield.gather_exact_pairs`), times
-    visible[s, j].  For a `Mesh`, see `mesh_gather_matrix`.
-    """
-    points, normals, area, cell_size = check_mesh_arrays(points, normals, area, cell_size)
-    targets, target_normals, visible = check_target_arrays(targets, target_normals, visible, len(points))
-    s, n = len(targets), len(points)
-    cells = CellPieces.build(cell_polygons, cell_counts, cell_owner, area)
-    if s == 0 or n == 0:
-        return np.zeros((s, n))
-    centre = _centre(points)
-    scale = length_scale_of(points, targets)
-    rows, cols = _soa(points, normals, area, kernel_r2_min(cell_size), centre, scale, _default_dtype())
-    t = (targets - centre) / scale
-    trows = tuple(jnp.asarray(a, rows[0].dtype) for a in (*t.T, *target_normals.T, np.zeros(s)))
-    g = np.array(_gather_kernel(trows, cols, jnp.asarray(visible)), dtype=np.float64)
-    if c > 0.0:
-        i, j, exact = gather_exact_pairs(targets, target_normals, points, cells, cell_size, visible, c)
-        g[i, j] = exact
-    return g
-
-
-def mesh_gather_matrix(targets: Float[NDArray, "S 3"], target_normals: Float[NDArray, "S 3"], mesh: Mesh,
-                       visible: Bool[NDArray, "S n"], *, c: float = NEAR_FIELD_CELLS) -> Float[NDArray, "S n"]:
-    """`gather_matrix` to the form-factor positions and pieces of a `Mesh`."""
-    poly, count, owner = mesh_cells(mesh)
-    return gather_matrix(
-        targets, target_normals, mesh_positions(mesh), mesh.normals, mesh.area, visible, poly, count,
-        mesh.cell_size, c=c, cell_owner=owner,
     )

@@ -566,5 +566,7 @@ def gather_exact_pairs(
     j = dm["j"].astype(np.int64)
     keep = (dm["v"] < c * cell_size[j]) & visible[i, j]
     i, j = i[keep], j[keep]
-    exact, _ = _exact_pairs(targets, target_normals, cells, i, j, length_scale_of(points, cells.poly, targets))
+    # the mesh's size, not the targets': a sensor far away must not widen the
+    # near-plane tolerance of every other target's exact factors
+    exact, _ = _exact_pairs(targets, target_normals, cells, i, j, length_scale_of(points, cells.poly))
     return i, j, exact

@@ -32,6 +32,7 @@ import numpy as np
 
 from ._tolerance import TOL
 from ._types import Bool, Float, Int, NDArray
+from .gather import mesh_gather_matrix
 from .geometry import inside_polygon, points_inside
 from .mesh import Mesh, interpolation_cells, interpolation_weights, mesh_face_of
 from .scene import Scene, Surface
@@ -197,7 +198,6 @@ def target_weights(mesh, positions: Float[NDArray, "n 3"], targets: Targets, tar
     meshed faces or next to another surface, indirect = rows @ (rho * E)
     over the mesh points they see.
     """
-    from .formfactor import mesh_gather_matrix
     from .visibility import visibility_to_points
 
     T = len(targets.points)

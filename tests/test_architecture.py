@@ -20,14 +20,6 @@ MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 80
 REASON = "# long:"
 
-# Modules other work packages are cutting now: their size checks are expected
-# to fail until those branches are merged (then this list goes).
-NOT_YET_CUT = {
-    "nishita_jax.export",  # over 600 lines
-    "nishita_jax.formfactor",  # over 600 lines
-    "nishita_jax.render",  # render
-}
-
 
 def _modules() -> dict[str, tuple[Path, bool]]:
     """Module name -> (file, is a package's __init__)."""
@@ -157,14 +149,8 @@ def _size_problems(name: str) -> list[str]:
     return out
 
 
-@pytest.mark.parametrize("name", sorted(set(MODULES) - NOT_YET_CUT))
+@pytest.mark.parametrize("name", sorted(MODULES))
 def test_modules_and_functions_are_small(name):
-    assert _size_problems(name) == []
-
-
-@pytest.mark.xfail(strict=True, reason="cut by the other work packages of the refactor; then NOT_YET_CUT goes")
-@pytest.mark.parametrize("name", sorted(NOT_YET_CUT))
-def test_modules_and_functions_are_small_elsewhere(name):
     assert _size_problems(name) == []
 
 

@@ -15,7 +15,6 @@ from nishita_jax.examples import builders, load_example
 from nishita_jax.sensors import scene_targets
 from nishita_jax.pipeline import evaluate, prepare
 from nishita_jax.scene import AreaLight
-from nishita_jax.sensors import scene_targets
 from nishita_jax.scenefile import scene_from_dict, scene_to_dict
 
 
@@ -105,7 +104,7 @@ def test_peer_compatible_keeps_the_direct_light():
 def test_surface_grid_scene_covers_every_face():
     scene = builders.surface_grid_scene(load_example("closed-room"), spacing=0.5, workplane=1.0, height=0.8)
     targets = scene_targets(scene)
-    names, pts, nrm = targets.names, targets.points, targets.normals
+    pts, nrm = targets.points, targets.normals
     # 4 x 3 x 2.5 m at 0.5 m: 2 (8 x 6) + 2 (8 x 5) + 2 (6 x 5) cell centres, plus a 4 x 3 workplane
     assert len(pts) == 2 * 48 + 2 * 40 + 2 * 30 + 12
     assert not builders.inside_solids(scene, pts, nrm).any()

@@ -28,12 +28,11 @@ from nishita_jax.formfactor import (
     AbstractFormFactors,
     DenseFormFactors,
     TiledFormFactors,
-    gather_matrix,
     make_operator,
-    mesh_gather_matrix,
     mesh_operator,
     pair_factors,
 )
+from nishita_jax.gather import gather_matrix, mesh_gather_matrix
 from nishita_jax.nearfield import cell_centroids, near_field, point_polygon_factor
 from nishita_jax.visibility import PackedVisibility
 

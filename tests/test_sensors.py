@@ -68,7 +68,8 @@ def _own_monte_carlo(scene, prepared, result, k, rays=20000, seed=0):
     """E_indirect at sensor k by cosine-weighted rays that read nishita-jax's own surfaces:
     rho (exact direct + interpolated indirect) / pi at each hit; no mesh, no form factor."""
     from nishita_jax.pipeline import _owner_of_points
-    from nishita_jax.render import _hit_reflectance, cast_rays, face_reflectance, interpolate_indirect
+    from nishita_jax.rays import cast_rays
+    from nishita_jax.render import _hit_reflectance, face_reflectance, interpolate_indirect
     from nishita_jax.lights import direct_illuminance
 
     s = scene.sensors[k]
@@ -197,13 +198,11 @@ def test_a_sensor_far_away_changes_no_tolerance_and_nothing_the_geometry_decides
     np.testing.assert_array_equal(ra.target_direct, rb.target_direct[keep])
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "formfactor.gather_matrix measures its own length scale from the mesh points *and the targets* "
-    "(`_length_scale(points, targets)`, `_length_scale(points, cells.poly, targets)`), not the scene's: "
-    "a sensor 1,000 km away makes its near-plane eps 1 mm and moves gathered floor points beside the "
-    "desk by up to 22 %.  With that scale taken from the mesh alone the change is rounding (3e-16). "
-    "For the formfactors package: gather_matrix should take the scene's length_scale."))
 def test_a_sensor_far_away_changes_no_other_result():
     (a, pa), (b, pb), keep = _far_pair()
     ra, rb = evaluate(pa), evaluate(pb)
-    np.testing.assert_array_equal(ra.target_indirect, rb.target_indirect[keep])
+    # the gather's scales come from the mesh alone (they came from the targets
+    # too: a 1 mm near-plane tolerance moved floor points by 22 %); what is left
+    # is the rounding of the gather's matrix product, one more row changing
+    # its blocking
+    np.testing.assert_allclose(ra.target_indirect, rb.target_indirect[keep], rtol=1e-14, atol=0)

@@ -1,0 +1,79 @@
+"""The final gather at sensors and grid points: form factors from a target to the mesh points.
+
+A target (a sensor, or a grid point that does not read its face's mesh by
+eqs. 11-13) gathers its indirect illuminance from every mesh point it sees,
+with the same point formula as G (`formfactor.pair_factors`) and the exact
+factor of what a mesh point stands for where the target is near it
+(`nearfield.gather_exact_pairs`).  Every scale here is the mesh's: a target
+far away changes no other target's row.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._types import Array, Bool, Float, Int, NDArray
+from .formfactor import Cols, Rows, kernel_arrays, kernel_centre, pair_factors
+from .mesh import Mesh
+from .nearfield import (
+    NEAR_FIELD_CELLS,
+    CellPieces,
+    check_mesh_arrays,
+    check_target_arrays,
+    gather_exact_pairs,
+    kernel_r2_min,
+    length_scale_of,
+    mesh_cells,
+    mesh_positions,
+)
+from .precision import default_float
+
+__all__ = ["gather_matrix", "mesh_gather_matrix"]
+
+
+@jax.jit
+def _gather_kernel(rows: Rows, cols: Cols, visible: Bool[Array, "S n"]) -> Float[Array, "S n"]:
+    return jnp.where(visible, pair_factors(rows, cols), 0.0)
+
+
+def gather_matrix(targets: Float[NDArray, "S 3"], target_normals: Float[NDArray, "S 3"], points: Float[NDArray, "n 3"],
+                  normals: Float[NDArray, "n 3"], area: Float[NDArray, " n"], visible: Bool[NDArray, "S n"],
+                  cell_polygons: Float[NDArray, "P K 3"], cell_counts: Int[NDArray, " P"], cell_size: Float[NDArray, " n"],
+                  *, c: float = NEAR_FIELD_CELLS, cell_owner: Int[NDArray, " P"] | None = None) -> Float[NDArray, "S n"]:
+    """(S, n) float64 form factors from sensor or grid points to the mesh points.
+
+    The indirect illuminance at target s is (gather @ (rho * E))[s].  The mesh
+    arrays are as for `nearfield.near_field`.  The same point formula as G,
+    with the exact factor of what point j stands for where the target is
+    closer than c * cell_size_j (`nearfield.gather_exact_pairs`), times
+    visible[s, j].  For a `Mesh`, see `mesh_gather_matrix`.
+    """
+    points, normals, area, cell_size = check_mesh_arrays(points, normals, area, cell_size)
+    targets, target_normals, visible = check_target_arrays(targets, target_normals, visible, len(points))
+    s, n = len(targets), len(points)
+    cells = CellPieces.build(cell_polygons, cell_counts, cell_owner, area)
+    if s == 0 or n == 0:
+        return np.zeros((s, n))
+    centre = kernel_centre(points)
+    # positions relative to the mesh's size alone (a far target must change no other row)
+    scale = length_scale_of(points)
+    rows, cols = kernel_arrays(points, normals, area, kernel_r2_min(cell_size), centre, scale, default_float())
+    t = (targets - centre) / scale
+    trows = tuple(jnp.asarray(a, rows[0].dtype) for a in (*t.T, *target_normals.T, np.zeros(s)))
+    g = np.array(_gather_kernel(trows, cols, jnp.asarray(visible)), dtype=np.float64)
+    if c > 0.0:
+        i, j, exact = gather_exact_pairs(targets, target_normals, points, cells, cell_size, visible, c)
+        g[i, j] = exact
+    return g
+
+
+def mesh_gather_matrix(targets: Float[NDArray, "S 3"], target_normals: Float[NDArray, "S 3"], mesh: Mesh,
+                       visible: Bool[NDArray, "S n"], *, c: float = NEAR_FIELD_CELLS) -> Float[NDArray, "S n"]:
+    """`gather_matrix` to the form-factor positions and pieces of a `Mesh`."""
+    poly, count, owner = mesh_cells(mesh)
+    return gather_matrix(
+        targets, target_normals, mesh_positions(mesh), mesh.normals, mesh.area, visible, poly, count,
+        mesh.cell_size, c=c, cell_owner=owner,
+    )
