@@ -36,6 +36,7 @@ from .gather import mesh_gather_matrix
 from .geometry import inside_polygon, points_inside
 from .mesh import Mesh, interpolation_cells, interpolation_weights, mesh_face_of
 from .scene import Scene, Surface
+from .visibility import Occluders, visibility_to_points
 
 __all__ = ["NEAR_SURFACE_CELLS", "Targets", "scene_targets", "targets_on_faces", "target_weights", "near_other_surface"]
 
@@ -187,8 +188,10 @@ def near_other_surface(surfaces: Sequence[Surface], points: Float[NDArray, "T 3"
     return near
 
 
-def target_weights(mesh, positions: Float[NDArray, "n 3"], targets: Targets, target_face: NDArray, covered: NDArray, occluders, *, length_scale: float,
-                   shadows: bool = True, gather_sensors: bool = True, surfaces=None):
+def target_weights(mesh: Mesh, positions: Float[NDArray, "n 3"], targets: Targets, target_face: Int[NDArray, " T"],
+                   covered: Bool[NDArray, " T"], occluders: Occluders, *, length_scale: float, shadows: bool = True,
+                   gather_sensors: bool = True, surfaces: Sequence[Surface] | None = None
+                   ) -> tuple[Int[NDArray, "T 4"], Float[NDArray, "T 4"], Int[NDArray, " Tg"], Float[NDArray, "Tg n"]]:
     """The two linear maps from mesh values to target indirect illuminance.
 
     Returns (index (T,4), weight (T,4)): bilinear weights on the indirect
@@ -198,8 +201,6 @@ def target_weights(mesh, positions: Float[NDArray, "n 3"], targets: Targets, tar
     meshed faces or next to another surface, indirect = rows @ (rho * E)
     over the mesh points they see.
     """
-    from .visibility import visibility_to_points
-
     T = len(targets.points)
     idx = np.zeros((T, 4), dtype=np.int64)
     w = np.zeros((T, 4))
