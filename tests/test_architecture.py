@@ -201,3 +201,23 @@ def test_float64_is_asked_for_explicitly():
     assert lines[0] == "float32 float32"
     assert lines[1].startswith("refused: dtype=float64 needs JAX's float64: call nishita_jax.enable_float64()")
     assert lines[2] == "float64 float64"
+
+
+def test_the_readme_layout_names_every_module():
+    """The README's layout table matches the tree: each module (or package folder) is named in it."""
+    text = (PACKAGE.parent / "README.md").read_text()
+    layout = text[text.index("## Layout"):]
+    layout = layout[: layout.index("\n## ")] if "\n## " in layout else layout
+    named = set()
+    for cell in (row.split("|")[1] for row in layout.splitlines() if row.startswith("| `")):
+        named |= {name.strip("`") for name in cell.replace(",", " ").split() if name.startswith("`")}
+    missing = []
+    for path in sorted(PACKAGE.glob("*.py")):
+        if path.name != "__init__.py" and path.name not in named:
+            missing.append(path.name)
+    for path in sorted(p for p in PACKAGE.iterdir() if p.is_dir() and (p / "__init__.py").exists()):
+        if f"{path.name}/" not in named:
+            missing.append(f"{path.name}/")
+    assert missing == []
+    stale = [n for n in named if n.endswith(".py") and not (PACKAGE / n).exists() and not list(PACKAGE.glob(f"*/{n}"))]
+    assert stale == []
