@@ -201,6 +201,9 @@ class Tolerance:
     embree_flat: float = 1e-6
     #: relative to the squared longest edge of a convex piece of a cell: a
     #: form-factor position this close outside the piece's edges lies in it.
+    #: relative to a cell's width: two pieces of one cell whose boundaries share a stretch
+    #: longer than this are one part of it (one point), else each is its own
+    piece_joint: float = 1e-9
     in_piece: float = 1e-9
     #: relative to the largest illuminance: a linear solve whose smallest
     #: illuminance lies below minus this (for E0 >= 0) has no physical

@@ -75,7 +75,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
         outs.add("--csv", args.csv)
         outs.add("--json", args.json)
         outs.reserve()
-        result = solve_scene(scene)
+        result = solve_scene(scene, error_estimate=True)
         outs.commit({"--csv": _text(lambda fh: write_solve_csv(result, fh)),
                      "--json": _text(lambda fh: write_solve_json(result, fh))})
     print(solve_summary(result))

@@ -68,6 +68,7 @@ from numpy.typing import DTypeLike
 
 from ._types import Array, Float, Int, NDArray
 from .errors import ArgumentError
+from .linear import linear_operator_near
 from .mesh import Mesh
 from .precision import check_float
 from .nearfield import (
@@ -548,6 +549,7 @@ def mesh_operator(mesh: Mesh, visibility: PackedVisibility, *, c: float = NEAR_F
     poly, count, owner = mesh_cells(mesh)
     pos = mesh_positions(mesh)
     nf = near_field(pos, mesh.normals, mesh.area, poly, count, mesh.cell_size, visibility, c=c, cell_owner=owner)
+    nf = linear_operator_near(mesh, nf, length_scale=length_scale_of(pos, poly))
     return make_operator(
         pos, mesh.normals, mesh.area, visibility, nf, memory_budget_bytes=memory_budget_bytes,
         dtype=dtype, kind=kind, tile=tile, cap_row_sums=cap_row_sums,

@@ -28,9 +28,11 @@ from .nearfield import (
     mesh_cells,
     mesh_positions,
 )
+from .celldirect import cell_samples
 from .precision import default_float
+from .visibility import Occluders, segments_visible
 
-__all__ = ["gather_matrix", "mesh_gather_matrix"]
+__all__ = ["gather_matrix", "mesh_gather_matrix", "visible_fraction"]
 
 
 @jax.jit
@@ -77,3 +79,55 @@ def mesh_gather_matrix(targets: Float[NDArray, "S 3"], target_normals: Float[NDA
         targets, target_normals, mesh_positions(mesh), mesh.normals, mesh.area, visible, poly, count,
         mesh.cell_size, c=c, cell_owner=owner,
     )
+
+
+def visible_fraction(occluders: Occluders, targets: Float[NDArray, "S 3"], mesh: Mesh, visible: Bool[NDArray, "S n"], *,
+                     length_scale: float) -> tuple[Bool[NDArray, "S n"], Float[NDArray, "S n"]]:
+    """Where a target's view of the mesh crosses a shadow edge, the part of each cell it sees.
+
+    The shadow function v_sj of a cell is one ray to its point; a cell that
+    an occluder's edge crosses as seen from the target is then all seen or
+    all hidden, and which one flips as the mesh moves (a shelf board under a
+    shelf top read 107 to 143 lux of indirect as the width went from 0.14 to
+    0.3 m: the top's front edge hid half of the ceiling's hot spot above a
+    tube).  On that boundary (a cell whose visibility differs from a grid
+    neighbour's) the ray is replaced by the area-weighted fraction of
+    `celldirect.cell_samples` the target sees.  Returns (boundary (S, n),
+    fraction (S, n)): visible as 0/1 off the boundary.
+    """
+    frac = visible.astype(np.float64)
+    s_count, n = visible.shape
+    boundary = np.zeros((s_count, n), dtype=bool)
+    if s_count == 0 or n == 0 or occluders.empty:
+        return boundary, frac
+    a, b = mesh.grid_edges.T
+    si, ei = np.nonzero(visible[:, a] != visible[:, b])
+    boundary[si, a[ei]] = True
+    boundary[si, b[ei]] = True
+    # a split node's points go with the one its grid holds
+    groups = mesh.node_groups
+    by_group = np.zeros((s_count, int(groups.max()) + 1), dtype=bool)
+    ps, pj = np.nonzero(boundary)
+    by_group[ps, groups[pj]] = True
+    boundary = by_group[:, groups]
+    ps, pj = np.nonzero(boundary)
+    if len(ps) == 0:
+        return boundary, frac
+    cells = np.unique(pj)
+    pts, own, wts = cell_samples(mesh, np.isin(np.arange(n), cells))
+    order = np.argsort(own, kind="stable")
+    pts, own, wts = pts[order], own[order], wts[order]
+    start = np.searchsorted(own, np.arange(n))
+    count = np.searchsorted(own, np.arange(n), side="right") - start
+    reps = count[pj]
+    pair = np.repeat(np.arange(len(ps)), reps)
+    # sample k of pair p: start[pj[p]] + k, for k < count[pj[p]]
+    offset = np.arange(len(pair)) - np.repeat(np.cumsum(reps) - reps, reps)
+    sample = start[pj][pair] + offset
+    seen = segments_visible(occluders, targets[ps[pair]], pts[sample], length_scale=length_scale)
+    w = wts[sample]
+    total = np.bincount(pair, w, minlength=len(ps))
+    part = np.bincount(pair, w * seen, minlength=len(ps))
+    frac[ps, pj] = np.where(total > 0.0, part / np.where(total > 0.0, total, 1.0), frac[ps, pj])
+    return boundary, frac
+

@@ -83,6 +83,7 @@ from .subsurfaces import (
     FacePlan,
     FaceTally,
     MeshContext,
+    check_nodes,
     default_width,
     mesh_face,
     plan_faces,
@@ -183,15 +184,41 @@ class Mesh:
         return values[self.material]
 
     @functools.cached_property
+    def grid_edges(self) -> Int[NDArray, "E 2"]:
+        """(E, 2) int64: the pairs of points on neighbouring nodes (along u or v) of one grid.
+
+        A node's point here is the one the lookup reads (`FaceGrid.node_index`);
+        `node_groups` carries a flag found on it to the node's other points.
+        """
+        pairs = [np.zeros((0, 2), np.int64)]
+        for g in self.faces:
+            ni = g.node_index
+            for a, b in ((ni[:-1], ni[1:]), (ni[:, :-1], ni[:, 1:])):
+                ok = (a >= 0) & (b >= 0)
+                pairs.append(np.stack([a[ok], b[ok]], axis=1))
+        return np.concatenate(pairs)
+
+    @functools.cached_property
+    def node_groups(self) -> Int[NDArray, " n"]:
+        """(n,) int64: the same value for the points of one node (one per material and part)."""
+        if self.n == 0:
+            return np.zeros(0, np.int64)
+        key = np.stack([self.face, self.node[:, 0], self.node[:, 1]], axis=1)
+        return np.unique(key, axis=0, return_inverse=True)[1].reshape(-1)
+
+    @functools.cached_property
     def _lookup(self) -> "_Lookup":
         return _Lookup.of(self)
 
     @functools.cached_property
-    def _face_of_global(self) -> Int[NDArray, " G"]:
-        table = -np.ones(self.stats.global_faces, dtype=np.int64)
-        for k, g in enumerate(self.faces):
-            table[g.global_face] = k
-        return table
+    def _face_of_global(self) -> tuple[Int[NDArray, " G"], Int[NDArray, " G"]]:
+        """(first FaceGrid, number of FaceGrids) of each global face: a refined face has one per tile."""
+        first = -np.ones(self.stats.global_faces, dtype=np.int64)
+        count = np.zeros(self.stats.global_faces, dtype=np.int64)
+        for k, g in reversed(list(enumerate(self.faces))):
+            first[g.global_face] = k
+            count[g.global_face] += 1
+        return first, count
 
 
 @dataclasses.dataclass(frozen=True)
@@ -292,13 +319,15 @@ class _Lookup:
 # --------------------------------------------------------------------------
 
 
-def build_mesh(scene: Scene, width: float | None = None) -> Mesh:
+def build_mesh(scene: Scene, width: float | None = None, plans: list[FacePlan] | None = None) -> Mesh:
     """Mesh the faces of a scene that reflect light (paper §3.4).
 
     width: W of eq. (10) in metres; default `scene.mesh.width`, else
     `default_width(scene)`; a width that is not a positive number is
-    refused as ``mesh.width`` is (`MeshSettings`).  What was skipped is in
-    `Mesh.stats` (`MeshStats`).
+    refused as ``mesh.width`` is (`MeshSettings`).  plans: the faces' plans
+    when they are not the uniform ones at `width` (`nishita_jax.refine`:
+    tiles of several widths; `width` is then their coarsest).  What was
+    skipped is in `Mesh.stats` (`MeshStats`).
     """
     if width is None:
         width = scene.mesh.width
@@ -306,7 +335,11 @@ def build_mesh(scene: Scene, width: float | None = None) -> Mesh:
         width = default_width(scene)
     width = MeshSettings(width=width).width
     assert width is not None
-    plans, dark = plan_faces(scene, width)
+    uniform, dark = plan_faces(scene, width)
+    if plans is None:
+        plans = uniform
+    else:
+        check_nodes(plans, width)
     ctx = MeshContext.of(scene, width)
     blocks: list[tuple[FacePlan, FaceBlock]] = []
     tallies: list[FaceTally] = []
@@ -319,7 +352,10 @@ def build_mesh(scene: Scene, width: float | None = None) -> Mesh:
             covered.append((plan.surface, plan.face))
         else:
             blocks.append((plan, block))
-    stats = _stats(width, int(scene.face_offsets()[-1]), len(blocks), dark, covered, tallies)
+    # a face cut into tiles is meshed if any tile is, covered if none is
+    meshed = {(p.surface, p.face) for p, _ in blocks}
+    covered = sorted(set(covered) - meshed)
+    stats = _stats(width, int(scene.face_offsets()[-1]), len(meshed), dark, covered, tallies)
     return _assemble(blocks, tuple(sorted(scene.materials)), width, stats)
 
 
@@ -467,10 +503,34 @@ def interpolation_weights(
     return idx, w
 
 
-def mesh_face_of(mesh: Mesh, global_face: Int[NDArray, " N"]) -> Int[NDArray, " N"]:
-    """(N,) int64: index into `mesh.faces` of each global face id, or -1 where that face carries no points."""
+def mesh_face_of(mesh: Mesh, global_face: Int[NDArray, " N"], points: Float[NDArray, "N 3"] | None = None) -> Int[NDArray, " N"]:
+    """(N,) int64: index into `mesh.faces` of each global face id, or -1 where that face carries no points.
+
+    A refined face has one `FaceGrid` per tile (`nishita_jax.refine`): with
+    `points` (on their faces), each gets the tile that holds it, or the
+    nearest; without, the face's first tile.
+    """
     gf = np.asarray(global_face).astype(np.int64, copy=False)
-    table = mesh._face_of_global
-    if np.any((gf < 0) | (gf >= len(table))):
-        raise ArgumentError(f"mesh_face_of: a global face id is outside [0, {len(table)})")
-    return table[gf]
+    first, count = mesh._face_of_global
+    if np.any((gf < 0) | (gf >= len(first))):
+        raise ArgumentError(f"mesh_face_of: a global face id is outside [0, {len(first)})")
+    out = first[gf]
+    if points is None:
+        return out
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    many = np.flatnonzero(count[gf] > 1)
+    for g in np.unique(gf[many]):
+        rows = many[gf[many] == g]
+        tiles = range(first[g], first[g] + count[g])
+        gap = np.stack([_outside(mesh.faces[k], pts[rows]) for k in tiles], axis=1)
+        out[rows] = first[g] + np.argmin(gap, axis=1)
+    return out
+
+
+def _outside(grid: FaceGrid, points: Float[NDArray, "N 3"]) -> Float[NDArray, " N"]:
+    """How far each point lies outside the grid's rectangle, in its plane (0 inside)."""
+    rel = points - grid.origin
+    u, v = rel @ grid.eu, rel @ grid.ev
+    du = np.maximum(np.maximum(-u, u - grid.nu * grid.wu), 0.0)
+    dv = np.maximum(np.maximum(-v, v - grid.nv * grid.wv), 0.0)
+    return np.hypot(du, dv)

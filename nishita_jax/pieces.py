@@ -33,6 +33,7 @@ __all__ = [
     "subtract",
     "overlaps",
     "area_2d",
+    "components",
 ]
 
 
@@ -205,3 +206,56 @@ def overlaps(pieces: Pieces, poly: Float[NDArray, "m 2"], centres: Float[NDArray
 def area_2d(poly: Float[NDArray, "m 2"]) -> float:
     x, y = poly[:, 0], poly[:, 1]
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def _adjacent(a: Float[NDArray, "k 2"], b: Float[NDArray, "l 2"], tol: float) -> bool:
+    """Do two convex pieces share a stretch of boundary longer than tol?"""
+    for p, q in zip(a, np.roll(a, -1, axis=0)):
+        d = q - p
+        length = float(np.hypot(*d))
+        if length <= tol:
+            continue
+        u = d / length
+        # b's vertices on the line of this edge: their positions along it
+        off = (b - p) @ np.array([-u[1], u[0]])
+        t = (b - p) @ u
+        for i in range(len(b)):
+            j = (i + 1) % len(b)
+            if abs(off[i]) <= tol and abs(off[j]) <= tol:
+                lo, hi = max(0.0, min(t[i], t[j])), min(length, max(t[i], t[j]))
+                if hi - lo > tol:
+                    return True
+    return False
+
+
+def components(pieces: Pieces, group: Int[NDArray, " P"], tol: float) -> Int[NDArray, " P"]:
+    """(P,) a label per piece, equal for pieces of one group that are joined through shared edges.
+
+    A solid resting on a face across a cell cuts the cell into parts that
+    see different light (the wall inside a shelf and above it): they are
+    kept apart so that each part's point samples its own side.
+    """
+    label = np.arange(len(pieces))
+    order = np.argsort(group, kind="stable")
+    g = group[order]
+    starts = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
+    ends = np.r_[starts[1:], len(g)]
+    for s0, e0 in zip(starts, ends):
+        if e0 - s0 < 2:
+            continue
+        idx = order[s0:e0]
+        polys = [pieces.verts[k, : pieces.count[k]] for k in idx]
+        parent = list(range(len(idx)))
+
+        def find(x: int) -> int:
+            while parent[x] != x:
+                parent[x] = parent[parent[x]]
+                x = parent[x]
+            return x
+
+        for i in range(len(idx)):
+            for j in range(i + 1, len(idx)):
+                if find(i) != find(j) and _adjacent(polys[i], polys[j], tol):
+                    parent[find(i)] = find(j)
+        label[idx] = idx[[find(i) for i in range(len(idx))]]
+    return label

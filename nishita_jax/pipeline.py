@@ -28,15 +28,18 @@ import numpy as np
 from numpy.typing import DTypeLike
 
 from ._types import Array, Float, Int, NDArray
+from .celldirect import mean_direct
 from .errors import InternalError, SceneError
 from .formfactor import AbstractFormFactors, DenseFormFactors, mesh_operator
 from .geometry import ConvexPolyhedron
 from .lights import DirectResult, direct_illuminance
 from .mesh import Mesh, build_mesh
+from .refine import REFINEMENT, Refinement, importance, node_count, node_variation, proximity, refined_plans
 from .nearfield import mesh_positions
 from .precision import check_float, default_float
 from .render import Picture, render
-from .scene import Scene
+from .scene import MeshSettings, Scene
+from .subsurfaces import FacePlan, default_width, plan_faces
 from .sensors import Targets, scene_targets, target_weights, targets_on_faces
 from .solve import InterreflectionSolution, LinearSolve, Series, result_name, solve_interreflection
 from .stats import JSONValue, Skipped, TargetCounts, WarmStartStats, plain, stage_summary
@@ -44,7 +47,7 @@ from .visibility import Occluders, PackedVisibility, visibility_matrix
 from .warmstart import ReflectanceBasis, basis_guess, reflectance_basis
 
 __all__ = ["Prepared", "Result", "ModelArrays", "Method", "prepare", "illuminance_model", "evaluate",
-           "solve_scene", "render_scene", "method_for"]
+           "solve_scene", "render_scene", "method_for", "error_estimate_of", "ERROR_SAFETY", "ERROR_FLOOR"]
 
 #: how the interreflection is summed: the bounce series (eqs. 8-9) or the linear solve
 Method = Series | LinearSolve
@@ -89,6 +92,8 @@ class Prepared:
     seconds: dict[str, float]
     stats: Skipped
     basis: ReflectanceBasis | None = None
+    #: a coarser solution of the same scene (the refinement's first pass), for `Result.target_error`
+    coarse: "Prepared | None" = None
 
     def reflectance_vector(self, reflectance: dict[str, float] | None = None) -> Float[NDArray, " M"]:
         mats = {**self.scene.materials, **(reflectance or {})}
@@ -123,10 +128,13 @@ class _Clock:
 
 
 def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bool = False, dtype: DTypeLike | None = None,
-            warm_start: bool = False) -> Prepared:
+            warm_start: bool = False, error_estimate: bool | None = None) -> Prepared:
     """All the geometry-only work for `scene` (see the module docstring).
 
-    width: the mesh width W of eq. (10), default the scene's.
+    width: the mesh width W of eq. (10), default the scene's.  With
+    ``mesh.refine = true`` the mesh is refined where the answer needs it, in
+    two passes (`nishita_jax.refine`), at the node count of the uniform mesh
+    of that width; otherwise it is uniform.
     unshadowed_operator: also build the form factors without shadow functions
     (every v_ij = 1), for the lower-left panel of Fig. 5e.
     dtype: of the form factors, float32 or float64; default float64 when
@@ -137,11 +145,53 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
     reflectances (dense form factors only; one product G U), so that every
     `evaluate` with other reflectances starts its series from a Galerkin
     guess: 2-3 products with G instead of about 10, for loops such as a fit.
+    error_estimate: keep a coarser solution beside the final one, whose
+    difference is `Result.target_error` (default: when refining, where the
+    coarse pass is there anyway; a uniform mesh then adds one at twice its
+    width).
     """
     dtype = check_float(dtype)
+    given = scene.mesh.width if width is None else width
+    refine = scene.mesh.refine
+    if error_estimate is None:
+        error_estimate = bool(refine)
+    base = default_width(scene) if given is None else MeshSettings(width=given).width
+    assert base is not None
+    t0 = time.perf_counter()
+    if not refine:
+        coarse = _prepare_on(scene, 2.0 * base, dtype=dtype) if error_estimate else None
+        final = _prepare_on(scene, base, unshadowed_operator=unshadowed_operator, dtype=dtype,
+                            warm_start=warm_start)
+        return dataclasses.replace(final, coarse=coarse)
+    settings = REFINEMENT
+    coarse_width = settings.coarse * base
+    coarse = _prepare_on(scene, coarse_width, dtype=dtype)
+    plans = _refined(scene, coarse, base, coarse_width, settings)
+    t1 = time.perf_counter()
+    final = _prepare_on(scene, coarse_width, plans, unshadowed_operator=unshadowed_operator,
+                        dtype=dtype, warm_start=warm_start)
+    seconds = {"refine": t1 - t0, **final.seconds}
+    return dataclasses.replace(final, coarse=coarse if error_estimate else None, seconds=seconds)
+
+
+def _refined(scene: Scene, coarse: "Prepared", base: float, coarse_width: float, settings: Refinement) -> list[FacePlan]:
+    """The refined mesh's plans, from the coarse pass solved at the scene's reflectances."""
+    r = evaluate(coarse)
+    a = coarse.arrays
+    rho = coarse.mesh.reflectance(scene.materials)
+    lam = importance(coarse.operator, rho, r.target_total, np.asarray(a.gather_targets), np.asarray(a.gather_rows),
+                     np.asarray(a.bilinear_index), np.asarray(a.bilinear_weight), settings)
+    eta = lam * node_variation(coarse.mesh, r.mesh_total) * proximity(scene, coarse.mesh)
+    budget = int(settings.budget * node_count(plan_faces(scene, base)[0]))
+    return refined_plans(plan_faces(scene, coarse_width)[0], coarse.mesh, eta, budget, settings)
+
+
+def _prepare_on(scene: Scene, width: float, plans: list[FacePlan] | None = None, *, unshadowed_operator: bool = False,
+                dtype: DTypeLike | None = None, warm_start: bool = False) -> "Prepared":
+    """`prepare` on the mesh of `width` (or of `plans`, `mesh.build_mesh`)."""
     clock = _Clock()
     scale = scene.length_scale
-    mesh = build_mesh(scene, width if width is not None else scene.mesh.width)
+    mesh = build_mesh(scene, width, plans=plans)
     clock.lap("mesh")
 
     # Every mesh quantity (E0, v_ij, form factors) is evaluated at the area
@@ -194,6 +244,15 @@ def _direct_light(scene: Scene, mesh: Mesh, positions: Float[NDArray, "n 3"], ta
     mesh_owner = _owner_of_points(scene, mesh.surface)
     direct_mesh = direct_illuminance(positions, mesh.normals, scene.lights, occluders, owner=mesh_owner,
                                      length_scale=scale, shadows=shadows)
+    # what a cell emits is its mean direct light: integrate it where it varies across the cell
+    def direct_at(points: NDArray, own: NDArray) -> NDArray:
+        return direct_illuminance(points, mesh.normals[own], scene.lights, occluders, owner=mesh_owner[own],
+                                  length_scale=scale, shadows=shadows).per_light
+
+    L = len(scene.lights)
+    if mesh.n and L:
+        per_light = mean_direct(mesh, np.asarray(direct_mesh.per_light).reshape(L, mesh.n), direct_at)
+        direct_mesh = dataclasses.replace(direct_mesh, per_light=per_light, total=per_light.sum(axis=0))
     direct_targets = direct_illuminance(targets.points, targets.normals, scene.lights, occluders, owner=target_owner,
                                         length_scale=scale, shadows=shadows)
     return direct_mesh, direct_targets
@@ -274,6 +333,8 @@ class Result:
     method: str
     result_code: str
     seconds: dict[str, float]
+    #: (T,) lux, the estimated discretisation error of target_total (`error_estimate`), None without a coarse pass
+    target_error: Float[NDArray, " T"] | None = None
 
     @property
     def mesh_points(self) -> int:
@@ -307,6 +368,10 @@ class Result:
     def sensor_total(self) -> Float[NDArray, " S"]:
         return self.target_total[: self.prepared.targets.n_sensors]
 
+    @property
+    def sensor_error(self) -> Float[NDArray, " S"] | None:
+        return None if self.target_error is None else self.target_error[: self.prepared.targets.n_sensors]
+
     def rows(self) -> Iterator[tuple[str, Float[NDArray, " 3"], Float[NDArray, " 3"], float, float, float]]:
         """(name, point, normal, direct, indirect, total) per target: the rows of the CSV."""
         t = self.prepared.targets
@@ -338,7 +403,8 @@ class Result:
             "grids": self.grid_stats(),
             "sensors": [
                 {"name": n, "direct": float(d), "indirect": float(i), "total": float(d + i)}
-                for n, d, i in zip(self.sensor_names, self.sensor_direct, self.sensor_indirect)
+                | ({} if self.sensor_error is None else {"total_error": float(self.sensor_error[k])})
+                for k, (n, d, i) in enumerate(zip(self.sensor_names, self.sensor_direct, self.sensor_indirect))
             ],
             "skipped": self.prepared.stats.summary(),
         })
@@ -375,12 +441,38 @@ def evaluate(prepared: Prepared, reflectance: dict[str, float] | None = None, li
     for arr in (total, d_t, i_t):
         if not np.all(np.isfinite(arr)):
             raise InternalError(f"the interreflection did not give finite values ({code})")
-    return Result(scene, prepared, total, e0, d_t, i_t, bounces, name, code, seconds)
+    error = None
+    if prepared.coarse is not None:
+        coarse = evaluate(prepared.coarse, reflectance, light_scale, method)
+        error = error_estimate_of(d_t + i_t, coarse.target_total, i_t)
+        seconds["error_estimate"] = coarse.seconds["bounces"]
+    return Result(scene, prepared, total, e0, d_t, i_t, bounces, name, code, seconds, error)
 
 
-def solve_scene(scene: Scene, *, width: float | None = None, dtype: DTypeLike | None = None, warm_start: bool = False) -> Result:
-    """`evaluate` of `prepare` (same options): what ``nishita-jax solve`` runs."""
-    return evaluate(prepare(scene, width=width, dtype=dtype, warm_start=warm_start))
+#: the estimate is this many times the change from the coarse pass (twice the width) to the final mesh ...
+ERROR_SAFETY = 2.0
+#: ... plus this fraction of the indirect illuminance
+ERROR_FLOOR = 0.01
+
+
+def error_estimate_of(fine: Float[NDArray, " T"], coarse: Float[NDArray, " T"], indirect: Float[NDArray, " T"]) -> Float[NDArray, " T"]:
+    """(T,) lux: ERROR_SAFETY * |fine - coarse| + ERROR_FLOOR * indirect.
+
+    The mesh's error falls about as its width (first order, as the
+    benchmark rooms' convergence against path-traced references shows), so
+    the error at width W is about the change from 2W to W.  Convergence is
+    not monotone point by point (a node moving across an edge), so the
+    change alone covers only 51-85 % of the points on the benchmark rooms; the
+    floor, a percent of the indirect light, brings that to 94-100 % (README,
+    "Accuracy").  The direct part is exact and adds nothing.
+    """
+    return ERROR_SAFETY * np.abs(np.asarray(fine) - np.asarray(coarse)) + ERROR_FLOOR * np.abs(np.asarray(indirect))
+
+
+def solve_scene(scene: Scene, *, width: float | None = None, dtype: DTypeLike | None = None, warm_start: bool = False,
+                error_estimate: bool | None = None) -> Result:
+    """`evaluate` of `prepare` (same options): what ``nishita-jax solve`` runs (with error_estimate=True)."""
+    return evaluate(prepare(scene, width=width, dtype=dtype, warm_start=warm_start, error_estimate=error_estimate))
 
 
 def render_scene(scene: Scene, *, view: str = "luminance", samples: int | None = None, isolux: bool = False) -> Picture:

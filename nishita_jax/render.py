@@ -150,7 +150,7 @@ def interpolate_indirect(
     values = np.asarray(values, dtype=np.float64)
     global_face = np.asarray(global_face, dtype=np.int64)
     out = np.zeros(len(global_face))
-    mf = np.asarray(api.mesh_face_of(mesh, global_face), dtype=np.int64)
+    mf = np.asarray(api.mesh_face_of(mesh, global_face, points), dtype=np.int64)
     on = np.flatnonzero((global_face >= 0) & (mf >= 0))
     if len(on):
         idx, w = api.interpolation_weights(mesh, mf[on], np.asarray(points)[on])
@@ -209,7 +209,8 @@ def _show_progress(progress: bool | None) -> bool:
 class MeshLookup(Protocol):
     """What the indirect lookup reads of a mesh (`nishita_jax.mesh` provides it; tests pass their own)."""
 
-    def mesh_face_of(self, mesh: Mesh, global_face: Int[NDArray, " N"]) -> Int[NDArray, " N"]: ...
+    def mesh_face_of(self, mesh: Mesh, global_face: Int[NDArray, " N"], points: Float[NDArray, "N 3"] | None = None
+                     ) -> Int[NDArray, " N"]: ...
 
     def interpolation_weights(self, mesh: Mesh, face: Int[NDArray, " N"], points: Float[NDArray, "N 3"]
                               ) -> tuple[Int[NDArray, "N 4"], Float[NDArray, "N 4"]]: ...

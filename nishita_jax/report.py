@@ -115,11 +115,13 @@ def solve_summary(result: Result) -> str:
 
 
 def write_solve_csv(result: Result, fh: IO[str]) -> None:
-    """One row per sensor, then per grid point: `CSV_HEADER`, shortest round-trip floats."""
+    """One row per sensor, then per grid point: `CSV_HEADER` (and ``total_error``, lux, where the result
+    carries an error estimate), shortest round-trip floats."""
     writer = csv.writer(fh, lineterminator="\n")
-    writer.writerow(CSV_HEADER)
-    for name, p, n, d, i, t in result.rows():
-        writer.writerow([name, *map(_num, p), *map(_num, n), _num(d), _num(i), _num(t)])
+    err = result.target_error
+    writer.writerow(CSV_HEADER + ([] if err is None else ["total_error"]))
+    for k, (name, p, n, d, i, t) in enumerate(result.rows()):
+        writer.writerow([name, *map(_num, p), *map(_num, n), _num(d), _num(i), _num(t)] + ([] if err is None else [_num(err[k])]))
 
 
 def write_solve_json(result: Result, fh: IO[str]) -> None:

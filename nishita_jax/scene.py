@@ -242,10 +242,15 @@ class MeshSettings:
 
     #: W of eq. (10) in metres; None: chosen by the program (`mesh.default_width`)
     width: float | None = None
+    #: two-pass adaptive refinement (`nishita_jax.refine`), off by default: on the benchmark
+    #: rooms it does not yet beat the uniform mesh at equal cost (README, "Accuracy")
+    refine: bool = False
 
     def __post_init__(self) -> None:
         if self.width is not None:
             object.__setattr__(self, "width", rules.number(self.width, rules.at("mesh.width"), lo=0.0, lo_open=True))
+        if self.refine is not False:
+            object.__setattr__(self, "refine", rules.boolean(self.refine, rules.at("mesh.refine")))
 
 
 #: the most bounces a fixed K may ask for.

@@ -392,8 +392,8 @@ def _read_camera(t: _Table) -> Camera:
 
 
 def _read_mesh(t: _Table) -> MeshSettings:
-    t.check_keys({"width"})
-    return MeshSettings(width=t.get("width"))
+    t.check_keys({"width", "refine"})
+    return MeshSettings(width=t.get("width"), refine=t.get("refine", False))
 
 
 def _read_solve(t: _Table) -> SolveSettings:
@@ -451,8 +451,11 @@ def scene_to_dict(scene: Scene) -> dict:
         out["name"] = scene.name
     if scene.materials:
         out["materials"] = dict(scene.materials)
-    if scene.mesh.width is not None:
-        out["mesh"] = {"width": scene.mesh.width}
+    mesh: dict = {} if scene.mesh.width is None else {"width": scene.mesh.width}
+    if scene.mesh.refine:
+        mesh["refine"] = scene.mesh.refine
+    if mesh:
+        out["mesh"] = mesh
     out["solve"] = {"bounces": scene.solve.bounces, "tol": scene.solve.tol, "method": scene.solve.method}
     if not scene.solve.shadows:
         out["solve"]["shadows"] = False

@@ -32,7 +32,8 @@ import numpy as np
 
 from ._tolerance import TOL
 from ._types import Bool, Float, Int, NDArray
-from .gather import mesh_gather_matrix
+from .gather import mesh_gather_matrix, visible_fraction
+from .linear import linear_near_field
 from .geometry import inside_polygon, points_inside
 from .mesh import Mesh, interpolation_cells, interpolation_weights, mesh_face_of
 from .scene import Scene, Surface
@@ -118,9 +119,8 @@ def targets_on_faces(scene: Scene, mesh: Mesh, targets: Targets) -> tuple[Int[ND
                 continue
             if s_idx >= offset:
                 owner[inside] = s_idx - offset
-            mf = int(mesh_face_of(mesh, np.array([offsets[s_idx] + k]))[0])
-            if mf >= 0:
-                face[inside & ~covered] = mf
+            rows = np.flatnonzero(inside & ~covered)
+            face[rows] = mesh_face_of(mesh, np.full(len(rows), offsets[s_idx] + k), targets.points[rows])
     return face, owner, covered
 
 
@@ -233,10 +233,16 @@ def target_weights(mesh: Mesh, positions: Float[NDArray, "n 3"], targets: Target
             at = off_edges(surfaces, at, targets.normals[gather_targets], length_scale=length_scale)
         if shadows:
             visible = visibility_to_points(occluders, at, positions, mesh.normals, length_scale=length_scale)
+            boundary, fraction = visible_fraction(occluders, at, mesh, visible, length_scale=length_scale)
         else:
             visible = np.ones((len(gather_targets), mesh.n), dtype=bool)
-        visible &= ~covered[gather_targets, None]
-        rows = mesh_gather_matrix(at, targets.normals[gather_targets], mesh, visible)
+            boundary, fraction = np.zeros_like(visible), visible.astype(np.float64)
+        hidden = covered[gather_targets, None]
+        seen = (visible | boundary) & ~hidden
+        rows = mesh_gather_matrix(at, targets.normals[gather_targets], mesh, seen)
+        rows *= np.where(boundary, fraction, 1.0)
+        rows = linear_near_field(rows, at, targets.normals[gather_targets], mesh, seen, occluders if shadows else None,
+                                 length_scale=length_scale)
     else:
         rows = np.zeros((len(gather_targets), mesh.n))
     return idx, w, gather_targets, rows

@@ -29,7 +29,7 @@ from ._tolerance import TOL
 from ._types import Bool, Float, Int, NDArray
 from .errors import SceneError
 from .geometry import polygon_area
-from .pieces import Pieces, area_2d, clip_polygon_2d, concat, intersect, subtract
+from .pieces import Pieces, area_2d, clip_polygon_2d, components, concat, intersect, subtract
 from .scene import Scene, Surface
 
 __all__ = [
@@ -42,7 +42,9 @@ __all__ = [
     "FaceTally",
     "patches_by_face",
     "default_width",
+    "cells_along",
     "plan_faces",
+    "check_nodes",
     "face_in_room",
     "face_cells",
     "material_regions",
@@ -85,6 +87,8 @@ class FacePlan:
     tags: tuple[str, ...]
     bright: tuple[bool, ...]
     patches: tuple[Float[NDArray, "k 3"], ...]
+    #: a tile of the face (`nishita_jax.refine`): only its rectangle [0, nu wu] x [0, nv wv] is meshed
+    tile: bool = False
 
     @property
     def basis(self) -> Float[NDArray, "2 3"]:
@@ -248,7 +252,7 @@ def _face_frame(
     return origin, eu, ev, float(s.max() - s.min()), float(t.max() - t.min())
 
 
-def _cells(extent: float, width: float) -> tuple[int, float]:
+def cells_along(extent: float, width: float) -> tuple[int, float]:
     """Eq. (10): the number of cells and their width along one axis."""
     n = max(1, int(math.floor(extent / width + 0.5)))
     return n, extent / n
@@ -316,19 +320,24 @@ def plan_faces(scene: Scene, width: float) -> tuple[list[FacePlan], list[tuple[i
                 continue
             poly, normal = _receiving_face(surface, k)
             origin, eu, ev, w_u, w_v = _face_frame(poly, normal)
-            nu, wu = _cells(w_u, width)
-            nv, wv = _cells(w_v, width)
+            nu, wu = cells_along(w_u, width)
+            nv, wv = cells_along(w_v, width)
             plans.append(FacePlan(
                 surface=si, face=k, global_face=g, polygon=poly, normal=normal, origin=origin, eu=eu, ev=ev,
                 nu=int(nu), nv=int(nv), wu=float(wu), wv=float(wv), tags=tags, bright=bright,
                 patches=tuple(scene.patches[p].vertices for p in on),
             ))
+    check_nodes(plans, width)
+    return plans, dark
+
+
+def check_nodes(plans: list[FacePlan], width: float) -> None:
+    """Refuse (SceneError naming ``mesh.width``) grids of more than `MAX_NODES` nodes, before any work."""
     total_nodes = sum(p.n_nodes for p in plans)
     if total_nodes > MAX_NODES:
         raise SceneError(
             f"mesh.width: {width:g} m would give {total_nodes} mesh nodes (at most {MAX_NODES}); choose a larger width"
         )
-    return plans, dark
 
 
 # --------------------------------------------------------------------------
@@ -380,6 +389,11 @@ def _rests_on(lifted_lo: Float[NDArray, " Q"], lifted_hi: Float[NDArray, " Q"], 
     return lo < hi or (lo == hi and bool(np.all(slope * lo < room)))
 
 
+def _rectangle_lines(a: float, b: float) -> Float[NDArray, "4 3"]:
+    """[0, a] x [0, b] as half-planes ``s x + t y + c <= 0``."""
+    return np.array([[-1.0, 0.0, 0.0], [1.0, 0.0, -a], [0.0, -1.0, 0.0], [0.0, 1.0, -b]])
+
+
 def face_in_room(plan: FacePlan, ctx: MeshContext) -> Float[NDArray, "m 2"] | None:
     """The face's polygon in its 2-D axes, less what lies outside the room; None if nothing is left.
 
@@ -388,6 +402,11 @@ def face_in_room(plan: FacePlan, ctx: MeshContext) -> Float[NDArray, "m 2"] | No
     lying outside the room at some lift up to ``contact`` is covered.
     """
     q = (plan.polygon - plan.origin) @ plan.basis.T
+    if plan.tile:
+        # a tile's own rectangle; its border cells are clipped to it, so the tiles share the face's area
+        q = clip_polygon_2d(q, _rectangle_lines(plan.nu * plan.wu, plan.nv * plan.wv))
+        if q is None or area_2d(q) <= TOL.area * ctx.length**2:
+            return None
     if ctx.room is None or ctx.surfaces[plan.surface].is_room:
         return q
     rp = ctx.room.polyhedron.planes
@@ -482,8 +501,11 @@ def node_points(plan: FacePlan, ctx: MeshContext, cells: FaceCells, pieces: Piec
     big = areas > cells.min_area
     pieces, areas = pieces.select(big), areas[big]
     key = pieces.owner * n_tags + pieces.tag
-    units, unit_of = np.unique(key, return_inverse=True)
-    unit_node, unit_tag = units // n_tags, units % n_tags
+    # a solid resting across a cell cuts it in parts that see different light: one point per part
+    part = components(pieces, key, TOL.piece_joint * max(plan.wu, plan.wv))
+    # by node and material first (the order without such cuts), then by part
+    units, first, unit_of = np.unique(key * max(len(part), 1) + part, return_index=True, return_inverse=True)
+    unit_node, unit_tag = pieces.owner[first], pieces.tag[first]
     n_units = len(units)
     # the weight is the area of the pieces kept, so that they account for it exactly
     unit_area = np.bincount(unit_of, areas, minlength=n_units)

@@ -411,7 +411,10 @@ def test_no_point_is_covered_and_every_face_sums_to_its_uncovered_area():
                 region = region.difference(sect)
         rows = np.nonzero(mesh.face == fi)[0]
         assert mesh.area[rows].sum() == pytest.approx(region.area, rel=1e-12)
-        np.testing.assert_allclose(mesh.area[rows], reference_weights(mesh, fi, region), atol=1e-12)
+        # a node that a resting solid cuts in two parts has a point per part: they share its dual cell
+        _, first, node_of = np.unique(mesh.node[rows], axis=0, return_index=True, return_inverse=True)
+        per_node = np.bincount(node_of.reshape(-1), mesh.area[rows])
+        np.testing.assert_allclose(per_node, reference_weights(mesh, fi, region)[first], atol=1e-12)
     # the shelf's sides touch the wall along an edge only: fully meshed
     for k in (2, 3):
         rows = face_points(mesh, 4, k)

@@ -134,7 +134,7 @@ class GridMesh:
 
 
 def grid_lookup():
-    def mesh_face_of(mesh, global_face):
+    def mesh_face_of(mesh, global_face, points=None):
         return np.where(np.asarray(global_face) == mesh.global_face, 0, -1)
 
     def interpolation_weights(mesh, face, points):

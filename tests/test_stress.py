@@ -309,9 +309,9 @@ def test_panel_standing_on_the_floor_is_bounded():
     assert abs(bal) < 0.25, bal
 
 
-@pytest.mark.xfail(strict=True, reason="direct light at the mesh is a point sample: the floor under a panel standing on it "
-                                       "gets E0 up to pi L / 2 in a strip narrower than W, and the mesh misses 12 % of the "
-                                       "flux at W = 0.5 (the cure: E0 averaged over each dual cell)")
+# was a strict xfail while the direct light at the mesh was a point sample: the floor under a
+# panel standing on it gets E0 up to pi L / 2 in a strip narrower than W, and the mesh missed
+# 12 % of the flux at W = 0.5; now E0 is the mean over each cell where it varies (celldirect)
 def test_panel_standing_on_the_floor_balances():
     scene = _room_with({"type": "area", "vertices": [[1.0, 1.0, 0.0], [1.0, 2.0, 0.0], [1.0, 2.0, 1.0], [1.0, 1.0, 1.0]],
                         "luminance": 1000.0})
