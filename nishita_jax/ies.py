@@ -8,13 +8,13 @@ tables; `IESPointLight` (`nishita_jax.lights`) turns them into E = I cos(theta)
 / r^2 with `nishita_jax.direct.point_illuminance`.
 
 Files: LM-63-1986 (no header line), LM-63-1991 (``IESNA91``), LM-63-1995 and
-LM-63-2002 (``IESNA:LM-63-...``).  After the label / keyword lines comes
+LM-63-2002 (``IESNA:LM-63-...``), LM-63-2019 (``IES:LM-63-2019``).  After the label / keyword lines comes
 ``TILT=NONE`` (lamp-tilt data, ``TILT=INCLUDE`` or a tilt file, is refused),
 then the numbers, separated by blanks, commas or line breaks:
 
     lamps  lumens/lamp  multiplier  n_vertical  n_horizontal
     photometric-type  units-type  width  length  height
-    ballast-factor  ballast-lamp-factor (future use in 2002)  input-watts
+    ballast-factor  ballast-lamp-factor  input-watts
     n_vertical vertical angles, n_horizontal horizontal angles,
     n_horizontal rows of n_vertical candela values.
 
@@ -27,9 +27,17 @@ outside the table.  Between table entries the intensity is bilinear in
 (gamma, phi).  `Photometry.flux` integrates exactly that interpolant over
 the sphere: bilinear in angle, times sin(gamma) done in closed form.
 
-`Photometry.candela` gives the raw table; the candela multiplier, ballast
-factor and ballast-lamp factor are `Photometry.factor`, applied (with the
-scene's multiplier) as `IESPointLight.scale`.
+The second number of the ballast line is the ballast-lamp photometric
+factor in 1986 and 1991, "future use" in 1995 and 2002 (read, as before, as
+that factor: such files carry 1), and in 2019 the *file-generation type*
+(`FILE_GENERATION_TYPES`: where the data came from, 1.00000-1.11100), which
+is no factor at all: a 2019 file keeps it in
+`Photometry.file_generation_type` and its ballast-lamp factor is 1.
+
+`Photometry.candela` gives the raw table; the factors that are factors
+(candela multiplier, ballast factor, ballast-lamp factor) are
+`Photometry.factor`, applied (with the scene's multiplier) as
+`IESPointLight.scale`.
 
 Frame: gamma is measured from `aim`, phi from `c0` (made orthogonal to aim)
 towards c0 x aim; for aim = (0, 0, -1), c0 = (1, 0, 0), C90 is +y.
@@ -49,12 +57,30 @@ from .errors import IESError
 __all__ = [
     "IESError",
     "Photometry",
+    "FILE_GENERATION_TYPES",
     "parse_ies",
     "load_ies",
     "ies_angles",
     "ies_candela_toward",
     "c0_across_aim",
 ]
+
+
+#: LM-63-2019's file-generation types (the number after the ballast factor):
+#: the decimal digits are flags (accredited lab, interpolated angles, lumen
+#: scaled, computer simulation, undefined)
+FILE_GENERATION_TYPES: dict[float, str] = {
+    1.00001: "undefined",
+    1.00010: "computer simulation",
+    1.00000: "test at an unaccredited lab",
+    1.00100: "test at an unaccredited lab, lumen scaled",
+    1.01000: "test at an unaccredited lab, interpolated angle set",
+    1.01100: "test at an unaccredited lab, interpolated angle set, lumen scaled",
+    1.10000: "test at an accredited lab",
+    1.10100: "test at an accredited lab, lumen scaled",
+    1.11000: "test at an accredited lab, interpolated angle set",
+    1.11100: "test at an accredited lab, interpolated angle set, lumen scaled",
+}
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -81,6 +107,8 @@ class Photometry:
     height: float = 0.0
     version: str = "LM-63-2002"
     keywords: tuple[tuple[str, str], ...] = ()
+    #: LM-63-2019 only: where the data came from (`FILE_GENERATION_TYPES`); None before 2019
+    file_generation_type: float | None = None
 
     def __post_init__(self) -> None:
         v = np.asarray(self.vertical_angles, dtype=np.float64)
@@ -195,6 +223,8 @@ def _check_table(v: NDArray, h: NDArray, t: NDArray) -> None:
 def _label(lines: list[str]) -> tuple[str, int]:
     """(version, index of the first line after the label) from the first line."""
     first = lines[0].strip().lstrip("\ufeff")
+    if first.upper().startswith("IES:LM-63-2019"):
+        return "LM-63-2019", 1
     if first.upper().startswith("IESNA"):
         version = "LM-63-1991" if first.upper().startswith("IESNA91") else first.split(":", 1)[-1].strip() or first
         return version, 1
@@ -256,8 +286,17 @@ class _Numbers:
             raise IESError(f"{self.source}, line {self.tokens[self.pos][1]}: unexpected data after the candela table")
 
 
+def _generation_type(value: float, where: str) -> float:
+    """The LM-63-2019 file-generation type, one of `FILE_GENERATION_TYPES` (to their 5 decimals)."""
+    for known in FILE_GENERATION_TYPES:
+        if abs(value - known) < 5e-6:
+            return known
+    listed = ", ".join(f"{k:.5f}" for k in sorted(FILE_GENERATION_TYPES))
+    raise IESError(f"{where}: file-generation type {value:g} is not one of LM-63-2019's ({listed})")
+
+
 def parse_ies(text: str, source: str = "<string>") -> Photometry:
-    """Read the text of an IES LM-63 file (1986, 1991, 1995 or 2002)."""
+    """Read the text of an IES LM-63 file (1986, 1991, 1995, 2002 or 2019)."""
     lines = text.splitlines()
     if not lines:
         raise IESError(f"{source}: the file is empty")
@@ -271,7 +310,12 @@ def parse_ies(text: str, source: str = "<string>") -> Photometry:
     if ptype != 1:
         kind = {2: "B", 3: "A"}.get(int(ptype), str(ptype))
         raise IESError(f"{source}, line {numbers.line(5)}: photometric type {kind} is not supported; only type C (1)")
-    ballast, ballast_lamp, watts = numbers.take(3, "ballast factor, ballast-lamp factor and input watts")
+    second = "file-generation type" if version == "LM-63-2019" else "ballast-lamp factor"
+    ballast, ballast_lamp, watts = numbers.take(3, f"ballast factor, {second} and input watts")
+    generation = None
+    if version == "LM-63-2019":
+        generation = _generation_type(ballast_lamp, f"{source}, line {numbers.line(numbers.pos - 2)}")
+        ballast_lamp = 1.0  # not a factor in 2019
     nv, nh = int(nv), int(nh)
     vertical = numbers.take(nv, f"{nv} vertical angles")
     horizontal = numbers.take(nh, f"{nh} horizontal angles")
@@ -294,6 +338,7 @@ def parse_ies(text: str, source: str = "<string>") -> Photometry:
             height=height,
             version=version,
             keywords=keywords,
+            file_generation_type=generation,
         )
     except IESError as exc:
         raise IESError(f"{source}: {exc}") from None

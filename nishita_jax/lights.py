@@ -271,8 +271,8 @@ class IESPointLight(Light):
         return point_source_shadowed(free, points, self.position, occluders, owner, length_scale)
 
     def to_dict(self) -> dict[str, object]:
-        ph = self.photometry
-        mult = self.scale / (ph.multiplier * ph.ballast_factor * ph.ballast_lamp_factor)
+        factor = self.photometry.factor
+        mult = self.scale / factor if factor != 0.0 else 1.0
         return {"type": "point", "position": _list(self.position), "ies": self.path,
                 "aim": _list(self.aim), "c0": _list(self.c0), "multiplier": mult}
 
@@ -292,7 +292,7 @@ class IESPointLight(Light):
         aim = aim / np.linalg.norm(aim)
         c0 = c0_across_aim(aim, check("c0", table.vector("c0", [1.0, 0.0, 0.0])))
         multiplier = rule.non_negative(table.number("multiplier", 1.0), "multiplier", table.err, check.fields)
-        scale = multiplier * photometry.multiplier * photometry.ballast_factor * photometry.ballast_lamp_factor
+        scale = multiplier * photometry.factor
         return cls(position=position, photometry=photometry, aim=aim, c0=c0 / np.linalg.norm(c0), scale=scale, path=rel)
 
 

@@ -197,9 +197,11 @@ def ies_scene(tmp_path, aim, c0, sensors, multiplier=1.5, header="IESNA:LM-63-20
     c0 /= np.linalg.norm(c0)
     # the file's factors, as the scene reader takes them: candela multiplier 2.0, ballast 0.8, ballast-lamp
     photometry = load_ies(path)
-    assert (photometry.multiplier, photometry.ballast_factor, photometry.ballast_lamp_factor) == (2.0, 0.8, ballast_lamp)
+    # factor (LM-63-2019 and earlier); in 2019 the number after the ballast factor is the file-generation type
+    lamp_factor = 1.0 if header == "IES:LM-63-2019" else ballast_lamp
+    assert (photometry.multiplier, photometry.ballast_factor, photometry.ballast_lamp_factor) == (2.0, 0.8, lamp_factor)
     light = IESPointLight(position=np.array([2.0, 1.5, 2.0]), photometry=photometry, aim=aim, c0=c0,
-                          scale=multiplier * 2.0 * 0.8 * ballast_lamp, path=str(path))
+                          scale=multiplier * 2.0 * 0.8 * lamp_factor, path=str(path))
     room = Surface("room", box_polyhedron([0, 0, 0], [4, 3, 3]), ("black",) * 6, is_room=True)
     return Scene(materials={"black": 0.0}, room=room, lights=(light,), sensors=tuple(sensors))
 
@@ -437,6 +439,7 @@ def test_radiance_point_linear_polyhedron_sources(tmp_path):
         ([0, 0, -1], [1, 0, 0], "IESNA:LM-63-2002", 1.0),
         ([0.3, -0.2, -1], [0, 1, 0.1], "IESNA:LM-63-2002", 0.9),  # ies2rad ignores this factor after 1991
         ([1, 0, 0], [0, 0, 1], "IESNA91", 0.9),  # and applies it before
+        ([0.3, -0.2, -1], [0, 1, 0.1], "IES:LM-63-2019", 1.1),  # an accredited lab's file: no factor at all
     ],
 )
 def test_radiance_ies_through_ies2rad(tmp_path, aim, c0, header, ballast_lamp):

@@ -12,6 +12,7 @@ from scipy.integrate import dblquad
 from nishita_jax.direct import point_illuminance
 from nishita_jax.ies import IESError, Photometry, ies_angles, ies_candela_toward, load_ies, parse_ies
 from nishita_jax.scene import IESPointLight
+from nishita_jax.scenefile import scene_from_dict
 
 EXAMPLE = pathlib.Path(__file__).resolve().parent.parent / "nishita_jax" / "examples" / "downlight.ies"
 
@@ -57,6 +58,40 @@ def test_header_versions(header, version):
     assert p.factor == pytest.approx(2.0 * 0.9 * 0.95)
     assert p.width == 0.1 and p.length == 0.2 and p.units_type == 2
     np.testing.assert_array_equal(p.table, [[10, 20, 30]])
+
+
+def _lm63_2019(generation: str = "1.10000") -> str:
+    """An LM-63-2019 file: multiplier 2, ballast factor 0.9, then the file-generation type."""
+    return ies_text([0, 45, 90], [0], [[400, 300, 100]], header="IES:LM-63-2019").replace("0.9 0.95 20", f"0.9 {generation} 20")
+
+
+def test_lm63_2019_generation_type_is_not_a_factor(tmp_path):
+    """LM-63-2019 (section 5.13 and its table of file-generation types): the number after the
+    ballast factor says where the data came from (1.10000: an accredited laboratory); the
+    intensity is candela value x candela multiplier x ballast factor (x the scene's multiplier)."""
+    p = parse_ies(_lm63_2019())
+    assert p.version == "LM-63-2019" and p.file_generation_type == 1.1
+    assert p.ballast_lamp_factor == 1.0 and p.factor == 2.0 * 0.9
+    # through the scene file: 400 cd at nadir x 2 x 0.9 x 1.5, 2 m below
+    (tmp_path / "lab.ies").write_text(_lm63_2019())
+    scene = scene_from_dict({"light": [{"type": "point", "position": [0, 0, 2], "ies": "lab.ies", "multiplier": 1.5}],
+                             "sensor": [{"name": "s", "position": [0, 0, 0], "normal": [0, 0, 1]}]}, base_dir=str(tmp_path))
+    light = scene.lights[0]
+    assert light.scale == pytest.approx(2.0 * 0.9 * 1.5, rel=1e-15)
+    e = light.illuminance(np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]))
+    assert e[0] == pytest.approx(400 * 2.0 * 0.9 * 1.5 / 2.0**2, rel=1e-14)
+    assert light.to_dict()["multiplier"] == pytest.approx(1.5, rel=1e-15)
+    # every listed type reads, and none changes the intensity
+    for generation in ("1.00001", "1.00010", "1.00000", "1.00100", "1.01000", "1.01100", "1.10100", "1.11000", "1.11100"):
+        q = parse_ies(_lm63_2019(generation))
+        assert q.factor == p.factor and q.file_generation_type == float(generation)
+    # the same numbers in a 2002 file: the second is read as the (future-use) ballast-lamp factor
+    assert parse_ies(_lm63_2019().replace("IES:LM-63-2019", "IESNA:LM-63-2002")).factor == pytest.approx(2.0 * 0.9 * 1.1)
+
+
+def test_lm63_2019_unknown_generation_type():
+    with pytest.raises(IESError, match=r"line 6: file-generation type 0.95 is not one of LM-63-2019's"):
+        parse_ies(_lm63_2019("0.95"))
 
 
 def test_commas_and_wrapped_numbers():

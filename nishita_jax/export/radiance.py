@@ -16,6 +16,7 @@ import numpy as np
 
 from .._types import Float, NDArray
 from ..errors import ArgumentError, ExportError, InternalError, PeerMissingError, UsageError
+from ..ies import Photometry
 from ..lights import AreaLight, IESPointLight, Light, LinearLight, PointLight, PolyhedronLight
 from ..scene import Scene
 from ..sensors import scene_targets
@@ -68,6 +69,15 @@ def _ies_version(path: str) -> int:
             if line.strip():
                 return tags.get(line.rstrip(), 1986)
     return 1986
+
+
+def _ies2rad_factor(photometry: Photometry, year: int) -> float:
+    """The factor ies2rad itself applies to a file's table: candela multiplier x ballast
+    factor, and before 1995 the number after it (the ballast-lamp factor), whatever it
+    means in the file: for a 2019 file that ies2rad took for 1986 it is the
+    file-generation type, which `export_radiance` must then divide out again."""
+    second = photometry.file_generation_type if photometry.file_generation_type is not None else photometry.ballast_lamp_factor
+    return float(photometry.multiplier) * float(photometry.ballast_factor) * (float(second) if year < 1995 else 1.0)
 
 
 def _xform_angles(rotation: NDArray) -> tuple[float, float, float]:
@@ -236,9 +246,7 @@ def _(light: IESPointLight, index: int, options: RadianceSources) -> RadianceLig
     """Through ies2rad (run by ``run.sh``): an illum sphere carrying the candela table, moved into place."""
     src = _ies_file(options.scene, light)
     ies_name = f"lamp{index}.ies"
-    ph = light.photometry
-    p_factor = float(ph.ballast_lamp_factor) if _ies_version(src) < 1995 else 1.0
-    applied = float(ph.multiplier) * float(ph.ballast_factor) * p_factor
+    applied = _ies2rad_factor(light.photometry, _ies_version(src))
     mult = light.scale / applied if applied != 0.0 else 0.0
     r_ies = max(options.radius, _IES2RAD_MIN_RADIUS)
     line = f"ies2rad -t default -c 1 1 1 -dm -i {num(r_ies)} -m {num(mult)} -o ./lamp{index} {ies_name}\n"
