@@ -60,6 +60,7 @@ __all__ = [
     "FILE_GENERATION_TYPES",
     "parse_ies",
     "load_ies",
+    "format_ies",
     "ies_angles",
     "ies_candela_toward",
     "c0_across_aim",
@@ -352,6 +353,28 @@ def load_ies(path: str | os.PathLike) -> Photometry:
     except OSError as exc:
         raise IESError(f"cannot read IES file {os.fspath(path)!r}: {exc.strerror}") from None
     return parse_ies(text, source=os.fspath(path))
+
+
+def format_ies(photometry: Photometry, *, label: str = "") -> str:
+    """The text of an LM-63-2002 file with `photometry`'s table and its `Photometry.factor`
+    as the candela multiplier (ballast factors 1), numbers that read back exactly:
+    the same intensities for ies2rad as for `parse_ies` (a table about the 90-270
+    plane is written as the full circle, which ies2rad reads right)."""
+    p = photometry
+    if p.symmetry == "bilateral-90":
+        # ies2rad misreads a 90-270 table: write the whole circle (the mirrored nodes
+        # interpolate as the half does), 0 to 360
+        h = np.unique(np.concatenate([p.horizontal_angles, np.mod(180.0 - p.horizontal_angles, 360.0), [0.0, 360.0]]))
+        gg, hh = np.meshgrid(p.vertical_angles, h)
+        p = dataclasses.replace(p, horizontal_angles=h, table=p.candela(gg, hh))
+    head = ["IESNA:LM-63-2002", f"[TEST] {label or 'written by nishita-jax'}", "TILT=NONE",
+            f"{max(p.lamps, 1)} {p.lumens_per_lamp!r} {p.factor!r} {len(p.vertical_angles)} {len(p.horizontal_angles)} 1 2 "
+            f"{p.width!r} {p.length!r} {p.height!r}",
+            f"1.0 1.0 {p.input_watts!r}",
+            " ".join(repr(float(a)) for a in p.vertical_angles),
+            " ".join(repr(float(a)) for a in p.horizontal_angles)]
+    rows = [" ".join(repr(float(c)) for c in row) for row in p.table]
+    return "\n".join(head + rows) + "\n"
 
 
 def c0_across_aim(aim: Float[NDArray, " 3"], c0: Float[NDArray, " 3"]) -> Float[NDArray, " 3"] | None:

@@ -1,4 +1,5 @@
-"""Light sources: one protocol, five kinds (in the spirit of pbrt-v4's ``base/light.h``).
+# long: the protocol and its six kinds side by side, so that a new kind is one class beside the others
+"""Light sources: one protocol, six kinds (in the spirit of pbrt-v4's ``base/light.h``).
 
 Every source is a small frozen dataclass deriving from `Light` and answers the
 same questions:
@@ -14,7 +15,8 @@ same questions:
   their luminance; point and linear sources have no area and are never seen);
 * `Light.to_dict` and `Light.read`: its ``[[light]]`` table of the scene file,
   written and read (`read_light` dispatches on the table's ``type``; ``type =
-  "point"`` gives a `PointLight`, or with ``ies = ...`` an `IESPointLight`).
+  "point"`` gives a `PointLight`, with ``ies = ...`` an `IESPointLight`, with
+  ``ldt = ...`` an `LDTPointLight`).
 
 A light validates its fields when it is built (from Python or by the scene
 reader): each field has one rule (`Light.RULES`), and the scene reader calls
@@ -48,6 +50,7 @@ from .direct import point_illuminance, polygon_illuminance, polyhedron_illuminan
 from .errors import ArgumentError, IESError
 from .geometry import ConvexPolyhedron, inside_polygon, polygon_area, polygon_normal, ray_polyhedron_hits
 from .ies import Photometry, c0_across_aim, ies_candela_toward, load_ies
+from .ldt import Eulumdat, load_ldt
 from .penumbra import polygon_source_shadowed
 from .shadows import Shadowed, linear_source_shadowed, point_source_shadowed
 
@@ -55,6 +58,7 @@ __all__ = [
     "Light",
     "PointLight",
     "IESPointLight",
+    "LDTPointLight",
     "LinearLight",
     "AreaLight",
     "PolyhedronLight",
@@ -187,7 +191,7 @@ def _list(a: NDArray) -> list:
 
 
 # ---------------------------------------------------------------------------
-# the five kinds
+# the kinds
 
 
 @reads("point")
@@ -217,14 +221,18 @@ class PointLight(Light):
 
     @classmethod
     def read(cls, table: LightTable) -> Light:
-        table.check_keys({"type", "position", "intensity", "ies", "aim", "c0", "multiplier"})
+        table.check_keys({"type", "position", "intensity", "ies", "ldt", "aim", "c0", "multiplier"})
+        if table.has("ies") and table.has("ldt"):
+            raise table.err("ldt", "give either ies or ldt, not both")
         if table.has("ies"):
             return IESPointLight.read(table)
+        if table.has("ldt"):
+            return LDTPointLight.read(table)
         check = FieldChecks(cls.RULES, table.err)
         position = check("position", table.vector("position"))
         for key in ("aim", "c0", "multiplier"):
             if table.has(key):
-                raise table.err(key, "only for an IES light (give ies = \"file.ies\")")
+                raise table.err(key, "only for a photometric light (give ies = \"file.ies\" or ldt = \"file.ldt\")")
         return cls(position=position, intensity=check("intensity", table.number("intensity")))
 
 
@@ -270,30 +278,61 @@ class IESPointLight(Light):
     def shadowed(self, points, normals, free, *, occluders, owner, length_scale) -> Shadowed:
         return point_source_shadowed(free, points, self.position, occluders, owner, length_scale)
 
+    #: the scene-file key that names the file
+    FILE_KEY: ClassVar[str] = "ies"
+
     def to_dict(self) -> dict[str, object]:
         factor = self.photometry.factor
         mult = self.scale / factor if factor != 0.0 else 1.0
-        return {"type": "point", "position": _list(self.position), "ies": self.path,
+        return {"type": "point", "position": _list(self.position), self.FILE_KEY: self.path,
                 "aim": _list(self.aim), "c0": _list(self.c0), "multiplier": mult}
 
     @classmethod
+    def load_file(cls, path: str) -> dict[str, object]:
+        """The fields the file gives (raises `IESError`)."""
+        return {"photometry": load_ies(path)}
+
+    @classmethod
     def read(cls, table: LightTable) -> Light:
-        """A ``type = "point"`` table with ``ies`` (keys already checked by `PointLight.read`)."""
+        """A ``type = "point"`` table with ``ies`` (or ``ldt``; keys already checked by `PointLight.read`)."""
         check = FieldChecks(cls.RULES, table.err)
         position = check("position", table.vector("position"))
+        key = cls.FILE_KEY
         if table.has("intensity"):
-            raise table.err("intensity", "give either intensity or ies, not both")
-        rel, path = table.file("ies")
+            raise table.err("intensity", f"give either intensity or {key}, not both")
+        rel, path = table.file(key)
         try:
-            photometry = load_ies(path)
+            fields = cls.load_file(path)
         except IESError as exc:
-            raise table.err("ies", f"{rel}: {exc}") from None
+            raise table.err(key, f"{rel}: {exc}") from None
+        photometry = fields["photometry"]
+        assert isinstance(photometry, Photometry)
         aim = check("aim", table.vector("aim", [0.0, 0.0, -1.0]))
         aim = aim / np.linalg.norm(aim)
         c0 = c0_across_aim(aim, check("c0", table.vector("c0", [1.0, 0.0, 0.0])))
         multiplier = rule.non_negative(table.number("multiplier", 1.0), "multiplier", table.err, check.fields)
         scale = multiplier * photometry.factor
-        return cls(position=position, photometry=photometry, aim=aim, c0=c0 / np.linalg.norm(c0), scale=scale, path=rel)
+        return cls(position=position, aim=aim, c0=c0 / np.linalg.norm(c0), scale=scale, path=rel, **fields)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class LDTPointLight(IESPointLight):
+    """Goniometric point source from an EULUMDAT file: `IESPointLight` on the file's
+    `ldt.Eulumdat.photometry` (cd/klm x lamp flux / 1000 as the table's multiplier),
+    keeping the file's record (`eulumdat`: LOR, lamp sets, dimensions).  Read from
+    a ``type = "point"`` table with ``ldt``."""
+
+    eulumdat: Eulumdat | None = None
+
+    RULES: ClassVar[Mapping[str, Rule]] = {
+        **IESPointLight.RULES, "eulumdat": rule.instance_of(Eulumdat, "an Eulumdat (nishita_jax.ldt)"),
+    }
+    FILE_KEY: ClassVar[str] = "ldt"
+
+    @classmethod
+    def load_file(cls, path: str) -> dict[str, object]:
+        eulumdat = load_ldt(path)
+        return {"photometry": eulumdat.photometry(), "eulumdat": eulumdat}
 
 
 @reads("linear")

@@ -39,7 +39,7 @@ from ._tolerance import TOL
 from ._types import Float, Int, NDArray
 from .errors import ArgumentError, SceneError
 from .geometry import ConvexPolyhedron, inside_polygon, polygon_area, polygon_normal
-from .lights import AreaLight, IESPointLight, Light, LinearLight, PointLight, PolyhedronLight
+from .lights import AreaLight, IESPointLight, LDTPointLight, Light, LinearLight, PointLight, PolyhedronLight
 
 __all__ = [
     "SceneError",
@@ -47,6 +47,7 @@ __all__ = [
     "Patch",
     "PointLight",
     "IESPointLight",
+    "LDTPointLight",
     "LinearLight",
     "AreaLight",
     "PolyhedronLight",

@@ -228,8 +228,8 @@ def _input_path(base_dir: str, rel: str) -> str:
 
 
 def _inputs(data: Mapping, base_dir: str, source: str) -> tuple[str, ...]:
-    """Absolute paths of the scene file and of the IES and mesh files it names (already read and checked)."""
-    named = [raw["ies"] for raw in _array_of_tables(data, "light") if "ies" in raw]
+    """Absolute paths of the scene file and of the IES, LDT and mesh files it names (already read and checked)."""
+    named = [raw[key] for raw in _array_of_tables(data, "light") for key in ("ies", "ldt") if key in raw]
     named += [raw["mesh"] for raw in _array_of_tables(data, "solid") if "mesh" in raw]
     own = [] if source.startswith("<") else [source]
     return tuple(dict.fromkeys(os.path.abspath(p) for p in own + [_input_path(base_dir, rel) for rel in named]))

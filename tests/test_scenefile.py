@@ -165,7 +165,7 @@ def test_bad_ies_light_keys(change, message):
 @pytest.mark.parametrize("key", ["aim", "c0", "multiplier"])
 def test_ies_keys_need_an_ies_file(key):
     d = with_change(("light", 0, key), [0, 0, 1] if key != "multiplier" else 2.0)
-    with pytest.raises(SceneError, match=rf"^light\[0\]\.{key}: only for an IES light \(give ies = \"file.ies\"\)$"):
+    with pytest.raises(SceneError, match=rf"^light\[0\]\.{key}: only for a photometric light \(give ies = \"file.ies\" or ldt = \"file.ldt\"\)$"):
         scene_from_dict(d)
 
 

@@ -13,7 +13,7 @@ import numpy as np
 from .._types import Float, NDArray
 from ..errors import ArgumentError, ExportError, InternalError, PeerMissingError, UsageError
 from ..geometry import plane_basis
-from ..lights import AreaLight, IESPointLight, Light, LinearLight, PointLight, PolyhedronLight
+from ..lights import AreaLight, IESPointLight, LDTPointLight, Light, LinearLight, PointLight, PolyhedronLight
 from ..scene import Scene
 from ..sensors import scene_targets
 from .shapes import material_ids, num, surface_polygons, vec
@@ -80,6 +80,11 @@ def _(light: PointLight, index: int, options: MitsubaSources) -> MitsubaLight:
 @mitsuba_light.register
 def _(light: IESPointLight, index: int, options: MitsubaSources) -> MitsubaLight:
     raise ExportError(f"light[{index}]: Mitsuba 3 has no goniometric (IES) point emitter; export the scene to Radiance instead")
+
+
+@mitsuba_light.register
+def _(light: LDTPointLight, index: int, options: MitsubaSources) -> MitsubaLight:
+    raise ExportError(f"light[{index}]: Mitsuba 3 has no goniometric (EULUMDAT) point emitter; export the scene to Radiance instead")
 
 
 @mitsuba_light.register

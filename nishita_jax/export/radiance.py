@@ -16,8 +16,8 @@ import numpy as np
 
 from .._types import Float, NDArray
 from ..errors import ArgumentError, ExportError, InternalError, PeerMissingError, UsageError
-from ..ies import Photometry
-from ..lights import AreaLight, IESPointLight, Light, LinearLight, PointLight, PolyhedronLight
+from ..ies import Photometry, format_ies
+from ..lights import AreaLight, IESPointLight, LDTPointLight, Light, LinearLight, PointLight, PolyhedronLight
 from ..scene import Scene
 from ..sensors import scene_targets
 from .shapes import material_ids, num, prism, split_parallelogram, surface_polygons, vec
@@ -174,13 +174,15 @@ class RadianceSources:
 class RadianceLight:
     """One source in Radiance: its text in ``scene.rad``.
 
-    ies:     for an IES source, (the file, its name in the export folder), to copy
-    ies2rad: for an IES source, its line in ``run.sh``
+    ies:      for an IES source, (the file, its name in the export folder), to copy
+    ies_text: for an LDT source, (its IES-equivalent file's text, its name), to write
+    ies2rad:  for either, its line in ``run.sh``
     """
 
     text: str
     ies: tuple[str, str] | None = None
     ies2rad: str = ""
+    ies_text: tuple[str, str] | None = None
 
 
 @functools.singledispatch
@@ -241,21 +243,51 @@ def _(light: PolyhedronLight, index: int, options: RadianceSources) -> RadianceL
     return _rad_source(index, note, light.luminance / RADIANCE_EFFICACY, shapes, options)
 
 
-@radiance_light.register
-def _(light: IESPointLight, index: int, options: RadianceSources) -> RadianceLight:
-    """Through ies2rad (run by ``run.sh``): an illum sphere carrying the candela table, moved into place."""
-    src = _ies_file(options.scene, light)
-    ies_name = f"lamp{index}.ies"
-    applied = _ies2rad_factor(light.photometry, _ies_version(src))
+def _ies2rad(light: IESPointLight, index: int, applied: float, options: RadianceSources, what: str) -> tuple[str, str]:
+    """(scene.rad text, run.sh line) of a candela table in ``lamp<index>.ies`` that ies2rad scales by
+    `applied` itself: an illum sphere moved into place, given the rest of `light.scale`."""
     mult = light.scale / applied if applied != 0.0 else 0.0
     r_ies = max(options.radius, _IES2RAD_MIN_RADIUS)
-    line = f"ies2rad -t default -c 1 1 1 -dm -i {num(r_ies)} -m {num(mult)} -o ./lamp{index} {ies_name}\n"
+    line = f"ies2rad -t default -c 1 1 1 -dm -i {num(r_ies)} -m {num(mult)} -o ./lamp{index} lamp{index}.ies\n"
     a, b, c = _xform_angles(_ies_rotation(light))
     text = (
-        f"# light[{index}]: IES {light.path}, through ies2rad (run.sh)\n"
+        f"# light[{index}]: {what}, through ies2rad (run.sh)\n"
         f"!xform -rx {num(a)} -ry {num(b)} -rz {num(c)} -t {vec(light.position)} lamp{index}.rad\n\n"
     )
-    return RadianceLight(text, (src, ies_name), line)
+    return text, line
+
+
+@radiance_light.register
+def _(light: IESPointLight, index: int, options: RadianceSources) -> RadianceLight:
+    """Through ies2rad (run by ``run.sh``): the file copied, the factors ies2rad does not apply passed as -m."""
+    src = _ies_file(options.scene, light)
+    if light.photometry.symmetry == "bilateral-90":  # which ies2rad misreads: the whole circle instead
+        ies_text = format_ies(light.photometry, label=f"{light.path}, its 90-270 table as the full circle, by nishita-jax")
+        text, line = _ies2rad(light, index, light.photometry.factor, options, f"IES {light.path} (full circle)")
+        return RadianceLight(text, None, line, ies_text=(ies_text, f"lamp{index}.ies"))
+    text, line = _ies2rad(light, index, _ies2rad_factor(light.photometry, _ies_version(src)), options, f"IES {light.path}")
+    return RadianceLight(text, (src, f"lamp{index}.ies"), line)
+
+
+@radiance_light.register
+def _(light: LDTPointLight, index: int, options: RadianceSources) -> RadianceLight:
+    """Through ies2rad too, on the IES LM-63-2002 equivalent of the file's table (`ies.format_ies`)."""
+    ies_text = format_ies(light.photometry, label=f"EULUMDAT {light.path}, converted by nishita-jax")
+    text, line = _ies2rad(light, index, light.photometry.factor, options, f"EULUMDAT {light.path} as IES")
+    return RadianceLight(text, None, line, ies_text=(ies_text, f"lamp{index}.ies"))
+
+
+def _write_ies(folder: str, part: RadianceLight) -> str:
+    """The candela file of an ies2rad source in the export folder: the scene's IES file copied, or the text written."""
+    if part.ies is not None:
+        src, name = part.ies
+        shutil.copyfile(src, os.path.join(folder, name))
+    else:
+        assert part.ies_text is not None
+        content, name = part.ies_text
+        with open(os.path.join(folder, name), "w", encoding="latin-1") as fh:
+            fh.write(content)
+    return os.path.join(folder, name)
 
 
 def export_radiance(
@@ -316,10 +348,8 @@ def export_radiance(
     sources_as = RadianceSources(scene, sources, radius, tube_sides, source_split)
     for k, light in enumerate(scene.lights):
         part = radiance_light(light, k, sources_as)
-        if part.ies is not None:
-            src, ies_name = part.ies
-            shutil.copyfile(src, os.path.join(folder, ies_name))
-            written[f"ies{k}"] = os.path.join(folder, ies_name)
+        if part.ies2rad:
+            written[f"ies{k}"] = _write_ies(folder, part)
             ies_lines.append(part.ies2rad)
         out.append(part.text)
 
