@@ -274,6 +274,14 @@ class Result:
     method: str
     result_code: str
     seconds: dict[str, float]
+    #: the initial values (every light scale 1) where the scene's maintenance
+    #: factors are not all 1: this result is then the maintained one
+    initial: "Result | None" = None
+
+    @property
+    def light_scale(self) -> Float[NDArray, " L"]:
+        """(L,) the maintenance factor of each light in this result (CIE 97; 1: initial values)."""
+        return np.ones(len(self.scene.lights)) if self.initial is None else self.scene.maintenance_factors()
 
     @property
     def mesh_points(self) -> int:
@@ -341,14 +349,28 @@ class Result:
                 for n, d, i in zip(self.sensor_names, self.sensor_direct, self.sensor_indirect)
             ],
             "skipped": self.prepared.stats.summary(),
+            **self._maintenance(),
         })
         assert isinstance(out, dict)
         return out
 
 
+    def _maintenance(self) -> dict[str, JSONValue]:
+        """The JSON's maintenance factors and, where they are not all 1, the initial values."""
+        if self.initial is None:
+            return {}
+        init = self.initial
+        return {"maintenance_factor": float(self.scene.maintenance_factor),
+                "light_maintenance_factors": [float(m) for m in self.light_scale],
+                "initial": {"grids": init.grid_stats(),
+                            "sensors": [{"name": n, "direct": float(d), "indirect": float(i), "total": float(d + i)}
+                                        for n, d, i in zip(init.sensor_names, init.sensor_direct, init.sensor_indirect)]}}
+
+
 def evaluate(prepared: Prepared, reflectance: dict[str, float] | None = None, light_scale: Sequence[float] | None = None,
              method: Method | None = None) -> Result:
-    """The interreflection at `reflectance` (materials not named keep the scene's) and `light_scale` (L,), default 1.
+    """The interreflection at `reflectance` (materials not named keep the scene's) and `light_scale` (L,),
+    default the scene's maintenance factors (`Scene.maintenance_factors`: 1 unless the scene gives them).
 
     method: default from the scene (`method_for`).  An "auto" series that
     does not converge is replaced by the linear solve (said in `Result.method`).
@@ -357,7 +379,7 @@ def evaluate(prepared: Prepared, reflectance: dict[str, float] | None = None, li
     method = method if method is not None else method_for(scene)
     t0 = time.perf_counter()
     rho = jnp.asarray(prepared.reflectance_vector(reflectance))
-    scale = jnp.ones(len(scene.lights)) if light_scale is None else jnp.asarray(light_scale, dtype=rho.dtype)
+    scale = jnp.asarray(scene.maintenance_factors() if light_scale is None else light_scale, dtype=rho.dtype)
     total, e0, d_t, i_t, sol = _model_jit(prepared.arrays, prepared.operator, rho, scale, method, prepared.basis)
     code = result_name(sol.result)
     name = type(method).__name__
@@ -379,8 +401,16 @@ def evaluate(prepared: Prepared, reflectance: dict[str, float] | None = None, li
 
 
 def solve_scene(scene: Scene, *, width: float | None = None, dtype: DTypeLike | None = None, warm_start: bool = False) -> Result:
-    """`evaluate` of `prepare` (same options): what ``nishita-jax solve`` runs."""
-    return evaluate(prepare(scene, width=width, dtype=dtype, warm_start=warm_start))
+    """`evaluate` of `prepare` (same options): what ``nishita-jax solve`` runs.
+
+    Maintained values where the scene gives maintenance factors, with the
+    initial ones (every light at 1) in `Result.initial`.
+    """
+    prepared = prepare(scene, width=width, dtype=dtype, warm_start=warm_start)
+    result = evaluate(prepared)
+    if np.all(scene.maintenance_factors() == 1.0):
+        return result
+    return dataclasses.replace(result, initial=evaluate(prepared, light_scale=np.ones(len(scene.lights))))
 
 
 def render_scene(scene: Scene, *, view: str = "luminance", samples: int | None = None, isolux: bool = False) -> Picture:

@@ -12,6 +12,8 @@ from typing import IO
 
 import numpy as np
 
+from .ies import FILE_GENERATION_TYPES
+from .lights import IESPointLight, LDTPointLight, Light
 from .mesh import Mesh
 from .pipeline import Result
 from .scene import Scene
@@ -39,8 +41,10 @@ def describe_scene(scene: Scene, mesh: Mesh, *, seconds: float) -> str:
         kind = "room" if s.is_room else "solid"
         lines.append(f"  {kind} {s.name}: {len(s.polyhedron.faces)} faces, volume {s.polyhedron.volume():.4g} m³")
     lines.append(f"patches: {len(scene.patches)}")
+    factors = scene.maintenance_factors()
     for k, light in enumerate(scene.lights):
-        lines.append(f"  light[{k}] {type(light).__name__}: flux {light.flux():.5g} lm")
+        lines.append(f"  light[{k}] {type(light).__name__}: flux {light.flux():.5g} lm, maintenance factor {factors[k]:.4g}"
+                     + _photometry_note(light))
     lines.append(f"sensors: {len(scene.sensors)}; grids: " + (", ".join(f"{g.name} {g.nu}x{g.nv}" for g in scene.grids) or "none"))
     n = mesh.n
     lines.extend(describe_mesh(scene, mesh, seconds=seconds))
@@ -48,6 +52,19 @@ def describe_scene(scene: Scene, mesh: Mesh, *, seconds: float) -> str:
     dense = 8 * n * n
     lines.append(f"memory: visibility bits {_bytes(vis)}; dense form factors {_bytes(dense)} (float64), else tiled")
     return "\n".join(lines)
+
+
+def _photometry_note(light: Light) -> str:
+    """Where a photometric light's table came from: the file's version, and what LM-63-2019 or EULUMDAT records."""
+    if not isinstance(light, IESPointLight):
+        return ""
+    ph = light.photometry
+    note = f"; {light.path} ({ph.version}"
+    if ph.file_generation_type is not None:
+        note += f", file-generation type {ph.file_generation_type:.5f}: {FILE_GENERATION_TYPES[ph.file_generation_type]}"
+    if isinstance(light, LDTPointLight) and light.eulumdat is not None:
+        note += f", LOR {light.eulumdat.lor:g} %, {light.eulumdat.flux:g} lm lamps"
+    return note + ")"
 
 
 def describe_mesh(scene, mesh, *, seconds: float) -> list[str]:
@@ -107,6 +124,9 @@ def solve_summary(result: Result) -> str:
             lines.append(
                 f"{name:<{width}}  {result.sensor_direct[k]:10.1f} {result.sensor_indirect[k]:10.1f} {result.sensor_total[k]:10.1f}"
             )
+    if result.initial is not None:
+        per_light = ", ".join(f"light[{k}] {m:.4g}" for k, m in enumerate(result.light_scale))
+        lines.append(f"maintained values (CIE 97), maintenance factors: {per_light}")
     for g in result.grid_stats():
         lines.append(
             f"grid {g['name']}: min {g['min']:.1f}, mean {g['mean']:.1f}, max {g['max']:.1f} lux, uniformity {g['uniformity']:.3f}"

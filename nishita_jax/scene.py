@@ -63,6 +63,7 @@ __all__ = [
     "length_scale_of",
     "place_patch",
     "check_grid_axes",
+    "maintenance_rule",
     "MAX_GRID_SIDE",
     "MAX_GRID_POINTS",
     "MAX_BOUNCES",
@@ -294,6 +295,11 @@ def face_offsets(surfaces: Sequence[Surface]) -> Int[NDArray, " S1"]:
     return np.concatenate([[0], np.cumsum(counts, dtype=np.int64)]).astype(np.int64)
 
 
+def maintenance_rule(value: object, err: rules.Err) -> float:
+    """A maintenance factor: maintained / initial illuminance, a number in (0, 1]."""
+    return rules.number(value, err, lo=0.0, hi=1.0, lo_open=True)
+
+
 def length_scale_of(surfaces: Sequence[Surface], lights: Sequence["Light"]) -> float:
     """The diagonal of the bounding box of the surfaces and light sources: the unit of every tolerance.
 
@@ -374,6 +380,10 @@ class Scene:
     #: absolute paths of the files the scene was read from (the scene file,
     #: its IES and mesh files): what no command may write over
     inputs: tuple[str, ...] = ()
+    #: CIE 97: the whole installation's maintenance factor, in (0, 1]
+    maintenance_factor: float = 1.0
+    #: each light's own, in (0, 1] (empty: 1 for every light); it multiplies the scene's
+    light_maintenance: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         for key in ("solids", "patches", "sensors", "grids"):
@@ -406,6 +416,18 @@ class Scene:
             sensor.check(f"sensor[{k}]")
         for k, grid in enumerate(self.grids):
             grid.check(f"grid[{k}]")
+        object.__setattr__(self, "maintenance_factor", maintenance_rule(self.maintenance_factor, rules.at("maintenance_factor")))
+        if self.light_maintenance:
+            if len(self.light_maintenance) != len(self.lights):
+                raise SceneError(f"light_maintenance: one factor per light ({len(self.lights)}), got {len(self.light_maintenance)}")
+            object.__setattr__(self, "light_maintenance", tuple(
+                maintenance_rule(m, rules.at(f"light[{k}].maintenance_factor")) for k, m in enumerate(self.light_maintenance)))
+
+    def maintenance_factors(self) -> Float[NDArray, " L"]:
+        """(L,) each light's maintenance factor times the scene's (CIE 97): the light
+        scales of maintained values, which `pipeline.evaluate` applies by default."""
+        own = np.asarray(self.light_maintenance, dtype=np.float64) if self.light_maintenance else np.ones(len(self.lights))
+        return self.maintenance_factor * own
 
     @property
     def surfaces(self) -> tuple[Surface, ...]:

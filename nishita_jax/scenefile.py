@@ -44,11 +44,12 @@ from .scene import (
     SolveSettings,
     Surface,
     check_grid_axes,
+    maintenance_rule,
 )
 
 __all__ = ["load_scene", "loads_scene", "scene_from_dict", "scene_to_dict", "SceneError"]
 
-_TOP_KEYS = {"name", "materials", "mesh", "solve", "room", "solid", "patch", "light", "sensor", "grid", "camera", "fit"}
+_TOP_KEYS = {"name", "maintenance_factor", "materials", "mesh", "solve", "room", "solid", "patch", "light", "sensor", "grid", "camera", "fit"}
 
 
 def load_scene(path: str | os.PathLike) -> Scene:
@@ -194,7 +195,11 @@ def scene_from_dict(data: Mapping, *, base_dir: str = ".", source: str = "<scene
     for k, raw in enumerate(_array_of_tables(data, "solid")):
         t = _Table(raw, f"solid[{k}]")
         solids.append(_read_surface(t, t.string("name", f"solid-{k}"), materials, base_dir))
-    lights = tuple(_read_light(_Table(raw, f"light[{k}]"), base_dir) for k, raw in enumerate(_array_of_tables(data, "light")))
+    light_tables = [_Table(raw, f"light[{k}]") for k, raw in enumerate(_array_of_tables(data, "light"))]
+    lights = tuple(_read_light(t, base_dir) for t in light_tables)
+    # a key of every kind of light, read here (not by each kind): the scene's light scales
+    own = tuple(maintenance_rule(t.get("maintenance_factor", 1.0), lambda m, t=t: t.err("maintenance_factor", m)) for t in light_tables)
+    top = maintenance_rule(data.get("maintenance_factor", 1.0), rules.at("maintenance_factor"))
     # the Scene places each patch on its faces (and refuses one on none)
     patches = tuple(_read_patch(_Table(raw, f"patch[{k}]"), materials) for k, raw in enumerate(_array_of_tables(data, "patch")))
     sensors = tuple(_read_sensor(_Table(raw, f"sensor[{k}]"), k) for k, raw in enumerate(_array_of_tables(data, "sensor")))
@@ -219,6 +224,8 @@ def scene_from_dict(data: Mapping, *, base_dir: str = ".", source: str = "<scene
         name=name,
         source_path=None if source.startswith("<") else source,
         inputs=_inputs(data, base_dir, source),
+        maintenance_factor=top,
+        light_maintenance=own if any(m != 1.0 for m in own) else (),
     )
 
 
@@ -354,7 +361,8 @@ class _LightTable(_Table):
 
 
 def _read_light(t: _Table, base_dir: str) -> Light:
-    return read_light(_LightTable(t, base_dir))
+    kind_keys = {k: v for k, v in t.data.items() if k != "maintenance_factor"}
+    return read_light(_LightTable(_Table(kind_keys, t.where), base_dir))
 
 
 def _read_grid(t: _Table, k: int) -> Grid:
@@ -463,6 +471,11 @@ def scene_to_dict(scene: Scene) -> dict:
     if scene.patches:
         out["patch"] = [{"vertices": _list(p.vertices), "material": p.material} for p in scene.patches]
     lights = [light.to_dict() for light in scene.lights]
+    if scene.maintenance_factor != 1.0:
+        out["maintenance_factor"] = scene.maintenance_factor
+    for d, m in zip(lights, scene.light_maintenance):
+        if m != 1.0:
+            d["maintenance_factor"] = m
     if lights:
         out["light"] = lights
     if scene.sensors:
