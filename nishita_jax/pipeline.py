@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import DTypeLike
 
 from ._types import Array, Float, Int, NDArray
+from .en12464 import check_requirements, surface_results
 from .errors import InternalError, SceneError
 from .formfactor import AbstractFormFactors, DenseFormFactors, mesh_operator
 from .geometry import ConvexPolyhedron
@@ -321,14 +322,18 @@ class Result:
         for k, name in enumerate(t.names):
             yield name, t.points[k], t.normals[k], self.target_direct[k], self.target_indirect[k], self.target_total[k]
 
-    def grid_stats(self) -> list[dict[str, str | float]]:
-        """Per grid: name, min, mean, max (lux) and uniformity min / mean."""
-        out: list[dict[str, str | float]] = []
-        for name, sl in self.prepared.targets.grid_slices:
-            e = self.target_total[sl]
-            mean = float(e.mean())
-            out.append({"name": name, "min": float(e.min()), "mean": mean, "max": float(e.max()),
-                        "uniformity": float(e.min() / mean) if mean > 0 else 0.0})
+    def grid_stats(self) -> list[dict[str, JSONValue]]:
+        """Per grid: name, min, mean, max (lux), uniformity min / mean, the EN 12464-1 results
+        (`en12464.surface_results`: Em, Emin, Emax, U0, Ud) and, where the grid sets
+        requirements, each one's check and ``pass``."""
+        out: list[dict[str, JSONValue]] = []
+        for grid, (name, sl) in zip(self.scene.grids, self.prepared.targets.grid_slices):
+            en = surface_results(self.target_total[sl])
+            entry: dict[str, JSONValue] = {"name": name, "min": en["Emin"], "mean": en["Em"], "max": en["Emax"], "uniformity": en["U0"], **en}
+            if grid.require:
+                checks = check_requirements(en, grid.require)
+                entry.update(require=dict(grid.require), checks=checks, **{"pass": all(c["pass"] for c in checks)})
+            out.append(entry)
         return out
 
     def summary(self) -> dict[str, JSONValue]:

@@ -12,6 +12,7 @@ from typing import IO
 
 import numpy as np
 
+from .en12464 import REQUIREMENTS, requirement_line
 from .ies import FILE_GENERATION_TYPES
 from .lights import IESPointLight, LDTPointLight, Light
 from .mesh import Mesh
@@ -46,6 +47,10 @@ def describe_scene(scene: Scene, mesh: Mesh, *, seconds: float) -> str:
         lines.append(f"  light[{k}] {type(light).__name__}: flux {light.flux():.5g} lm, maintenance factor {factors[k]:.4g}"
                      + _photometry_note(light))
     lines.append(f"sensors: {len(scene.sensors)}; grids: " + (", ".join(f"{g.name} {g.nu}x{g.nv}" for g in scene.grids) or "none"))
+    for g in scene.grids:
+        if g.require:
+            wanted = ", ".join(f"{q} >= {v:g}" + (f" {REQUIREMENTS[q]}" if REQUIREMENTS[q] else "") for q, v in g.require)
+            lines.append(f"  grid {g.name} requires (EN 12464-1): {wanted}; pass or fail is printed by solve")
     n = mesh.n
     lines.extend(describe_mesh(scene, mesh, seconds=seconds))
     vis = n * ((n + 7) // 8)
@@ -129,8 +134,11 @@ def solve_summary(result: Result) -> str:
         lines.append(f"maintained values (CIE 97), maintenance factors: {per_light}")
     for g in result.grid_stats():
         lines.append(
-            f"grid {g['name']}: min {g['min']:.1f}, mean {g['mean']:.1f}, max {g['max']:.1f} lux, uniformity {g['uniformity']:.3f}"
+            f"grid {g['name']}: min {g['min']:.1f}, mean {g['mean']:.1f}, max {g['max']:.1f} lux, uniformity {g['uniformity']:.3f}, "
+            f"Emin/Emax {g['Ud']:.3f}"
         )
+        if "checks" in g:
+            lines.append(requirement_line(str(g["name"]), g["checks"]))  # type: ignore[arg-type]
     return "\n".join(lines)
 
 

@@ -37,6 +37,7 @@ from . import rules
 from ._polyclip import clip_halfspaces, pad_polygons, polygon_area_batch
 from ._tolerance import TOL
 from ._types import Float, Int, NDArray
+from .en12464 import requirement_rule
 from .errors import ArgumentError, SceneError
 from .geometry import ConvexPolyhedron, inside_polygon, polygon_area, polygon_normal
 from .lights import AreaLight, IESPointLight, LDTPointLight, Light, LinearLight, PointLight, PolyhedronLight
@@ -202,11 +203,14 @@ class Grid:
     nu: int
     nv: int
     normal: Float[NDArray, " 3"]
+    #: EN 12464-1 minimums on its results, (quantity, value) (`en12464.REQUIREMENTS`)
+    require: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         for key in ("origin", "u", "v"):
             object.__setattr__(self, key, np.asarray(getattr(self, key), dtype=np.float64))
         object.__setattr__(self, "normal", _unit(self.normal))
+        object.__setattr__(self, "require", tuple(self.require.items()) if isinstance(self.require, Mapping) else tuple(self.require))
 
     def check(self, where: str) -> None:
         """Refuse counts out of range, vectors that are not finite, a zero u or v with
@@ -214,6 +218,7 @@ class Grid:
         check_grid_axes(where, self.nu, self.nv, self.u, self.v)
         _vector(self.origin, f"{where}.origin")
         rules.nonzero(_vector(self.normal, f"{where}.normal"), rules.at(f"{where}.normal"))
+        requirement_rule(dict(self.require), rules.at(f"{where}.require"))
 
     def points(self) -> Float[NDArray, "n 3"]:
         """Points with i (along u) fastest, as in the CSV."""

@@ -30,6 +30,7 @@ import numpy as np
 
 from . import rules
 from ._tolerance import TOL
+from .en12464 import requirement_rule
 from .errors import GeometryError, SceneError
 from .geometry import BOX_FACE_KEYS, ConvexPolyhedron, box_polyhedron, hull_polyhedron
 from .lights import Light, read_light
@@ -366,7 +367,7 @@ def _read_light(t: _Table, base_dir: str) -> Light:
 
 
 def _read_grid(t: _Table, k: int) -> Grid:
-    t.check_keys({"name", "origin", "u", "v", "nu", "nv", "normal"})
+    t.check_keys({"name", "origin", "u", "v", "nu", "nv", "normal", "require"})
     nu, nv = t.integer("nu"), t.integer("nv")
     origin, u, v = t.vector("origin"), t.vector("u"), t.vector("v")
     check_grid_axes(t.where, nu, nv, u, v)
@@ -376,7 +377,8 @@ def _read_grid(t: _Table, k: int) -> Grid:
         normal = np.cross(u, v)
         if not np.linalg.norm(normal) > TOL.grid_normal * (np.linalg.norm(u) * np.linalg.norm(v) + 1e-300):
             raise t.err("normal", "missing, and u x v cannot give it (u and v are parallel or zero)")
-    grid = Grid(name=t.string("name", f"grid-{k}"), origin=origin, u=u, v=v, nu=nu, nv=nv, normal=normal)
+    require = requirement_rule(t.get("require", {}), lambda m: t.err("require", m))
+    grid = Grid(name=t.string("name", f"grid-{k}"), origin=origin, u=u, v=v, nu=nu, nv=nv, normal=normal, require=require)
     grid.check(t.where)
     return grid
 
@@ -487,7 +489,8 @@ def scene_to_dict(scene: Scene) -> dict:
             out["sensor"].append(d)
     if scene.grids:
         out["grid"] = [
-            {"name": g.name, "origin": _list(g.origin), "u": _list(g.u), "v": _list(g.v), "nu": g.nu, "nv": g.nv, "normal": _list(g.normal)}
+            {"name": g.name, "origin": _list(g.origin), "u": _list(g.u), "v": _list(g.v), "nu": g.nu, "nv": g.nv, "normal": _list(g.normal),
+             **({"require": dict(g.require)} if g.require else {})}
             for g in scene.grids
         ]
     if scene.camera is not None:
