@@ -231,3 +231,17 @@ def test_radiance_direct_light_of_an_ldt(tmp_path, isym, kind):
     exact = scene.lights[0].illuminance(pts, np.tile([0.0, 0.0, 1.0], (len(pts), 1)))
     assert exact.min() > 1.0
     np.testing.assert_allclose(lux, exact, rtol=3e-3)
+
+
+def test_check_prints_the_files_record(tmp_path, capsys):
+    """check names each photometric light's file, its version, and what LM-63-2019 and EULUMDAT record."""
+    from nishita_jax.cli import main
+
+    (tmp_path / "lamp.ldt").write_text(ldt_text(2, flux=2400.0))
+    (tmp_path / "lab.ies").write_text(ies_of(0, 2.4).replace("IESNA:LM-63-2002", "IES:LM-63-2019").replace("\n1 1 30\n", "\n1 1.10000 30\n"))
+    (tmp_path / "s.toml").write_text('[[light]]\ntype = "point"\nposition = [0, 0, 2]\nldt = "lamp.ldt"\n'
+                                     '[[light]]\ntype = "point"\nposition = [1, 0, 2]\nies = "lab.ies"\nmaintenance_factor = 0.9\n')
+    assert main(["check", str(tmp_path / "s.toml")]) == 0
+    out = capsys.readouterr().out
+    assert "light[0] LDTPointLight: flux" in out and "lamp.ldt (EULUMDAT, LOR 81.5 %, 2400 lm lamps)" in out
+    assert "maintenance factor 0.9; lab.ies (LM-63-2019, file-generation type 1.10000: test at an accredited lab)" in out

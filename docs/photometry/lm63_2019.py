@@ -3,8 +3,8 @@ downlights whose file is the shipped downlight.ies relabelled as LM-63-2019 from
 accredited laboratory (file-generation type 1.10000).  Saves (direct, total) per target.
 
     git archive 0b8f306 nishita_jax | tar -x -C /tmp/old      # the code before the fix
-    PYTHONPATH=/tmp/old python docs/lm63-2019/measure.py old.npy
-    python docs/lm63-2019/measure.py new.npy
+    PYTHONPATH=/tmp/old python docs/photometry/lm63_2019.py old.npy
+    python docs/photometry/lm63_2019.py new.npy
     python -c "import numpy as n; o, m = n.load('old.npy'), n.load('new.npy'); k = m > 0; print((o[k] / m[k]).min(), (o[k] / m[k]).max())"
 
 Result (see README, "LM-63-2019"): old / new = 1.1 at every lit target, direct and
