@@ -280,7 +280,7 @@ class Result:
     initial: "Result | None" = None
 
     @property
-    def light_scale(self) -> Float[NDArray, " L"]:
+    def maintenance_factors(self) -> Float[NDArray, " L"]:
         """(L,) the maintenance factor of each light in this result (CIE 97; 1: initial values)."""
         return np.ones(len(self.scene.lights)) if self.initial is None else self.scene.maintenance_factors()
 
@@ -359,14 +359,13 @@ class Result:
         assert isinstance(out, dict)
         return out
 
-
     def _maintenance(self) -> dict[str, JSONValue]:
         """The JSON's maintenance factors and, where they are not all 1, the initial values."""
         if self.initial is None:
             return {}
         init = self.initial
         return {"maintenance_factor": float(self.scene.maintenance_factor),
-                "light_maintenance_factors": [float(m) for m in self.light_scale],
+                "light_maintenance_factors": [float(m) for m in self.maintenance_factors],
                 "initial": {"grids": init.grid_stats(),
                             "sensors": [{"name": n, "direct": float(d), "indirect": float(i), "total": float(d + i)}
                                         for n, d, i in zip(init.sensor_names, init.sensor_direct, init.sensor_indirect)]}}

@@ -130,7 +130,7 @@ def solve_summary(result: Result) -> str:
                 f"{name:<{width}}  {result.sensor_direct[k]:10.1f} {result.sensor_indirect[k]:10.1f} {result.sensor_total[k]:10.1f}"
             )
     if result.initial is not None:
-        per_light = ", ".join(f"light[{k}] {m:.4g}" for k, m in enumerate(result.light_scale))
+        per_light = ", ".join(f"light[{k}] {m:.4g}" for k, m in enumerate(result.maintenance_factors))
         lines.append(f"maintained values (CIE 97), maintenance factors: {per_light}")
     for g in result.grid_stats():
         lines.append(

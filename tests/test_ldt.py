@@ -10,10 +10,11 @@ import re
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from nishita_jax.examples import example_path
 from nishita_jax.export import export_mitsuba, export_radiance, run_radiance
-from nishita_jax.ies import parse_ies
+from nishita_jax.ies import Photometry, parse_ies
 from nishita_jax.ldt import load_ldt, parse_ldt
 from nishita_jax.errors import ExportError, IESError, SceneError
 from nishita_jax.pipeline import solve_scene
@@ -85,6 +86,20 @@ def test_each_symmetry_gives_the_full_table(isym):
     expect = 0.5 * (full + np.roll(full, -1, axis=0))
     np.testing.assert_allclose(ph.candela(np.broadcast_to(GAMMA, expect.shape), mid[:, None]), expect, rtol=1e-13)
     assert ph.multiplier == pytest.approx(2.4, rel=1e-15)  # 2400 lm, the first set's total, per klm
+
+
+@settings(max_examples=25, deadline=None)
+@given(isym=st.integers(0, 4), seed=st.integers(0, 2**31 - 1))
+def test_symmetric_table_is_the_full_one(isym, seed):
+    """Random planes for any symmetry: the type C table with its symmetry and the expanded full circle
+    (no symmetry) give the same intensity in random directions, and the same flux."""
+    rng = np.random.default_rng(seed)
+    ldt = parse_ldt(ldt_text(isym, planes=rng.uniform(0, 500, len(stored_c(isym)) * len(GAMMA)).tolist()))
+    sym = ldt.photometry()
+    full = Photometry(GAMMA, np.append(C_ALL, 360.0), np.vstack([ldt.full_table(), ldt.full_table()[:1]]))
+    g, c = rng.uniform(0, 180, 200), rng.uniform(-360, 720, 200)
+    np.testing.assert_allclose(sym.candela(g, c), full.candela(g, c), rtol=1e-12, atol=1e-12)
+    assert sym.flux() == pytest.approx(full.flux(), rel=1e-12)
 
 
 def test_record_of_the_file():
