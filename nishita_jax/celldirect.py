@@ -107,27 +107,29 @@ def cell_means(per_light: Float[NDArray, "L n"], samples: Float[NDArray, "L Q"],
 
 
 def mean_direct(mesh: Mesh, per_light: Float[NDArray, "L n"],
-                direct_at: Callable[[Float[NDArray, "Q 3"], Int[NDArray, " Q"]], Float[NDArray, "L Q"]]
+                direct_at: Callable[[int, Float[NDArray, "Q 3"], Int[NDArray, " Q"]], Float[NDArray, " Q"]]
                 ) -> Float[NDArray, "L n"]:
     """per_light (the direct light at the mesh points) with each varying cell's value its mean over the cell.
 
-    direct_at(points, owner) gives the direct light per light at points on
-    the pieces of mesh points `owner`.  Cells are sampled at LEVEL, and
-    those whose samples still spread by more than SPREAD at DEEP.
+    direct_at(light, points, owner) gives one light's direct light at points
+    on the pieces of mesh points `owner`.  Each light is integrated where
+    its own light varies, so that a light's share does not depend on the
+    others (the result stays linear in the sources).  Cells are sampled at
+    LEVEL, and those whose samples still spread by more than SPREAD at DEEP.
     """
     out = np.array(per_light, dtype=np.float64, copy=True)
-    e0 = out.sum(axis=0)
-    which = varying_cells(mesh, e0, 1e-3 * float(e0.max(initial=0.0)))
-    for level in (LEVEL, DEEP):
-        if not which.any():
-            break
-        pts, own, wts = cell_samples(mesh, which, level)
-        at = np.asarray(direct_at(pts, own), dtype=np.float64).reshape(out.shape[0], len(own))
-        out = cell_means(out, at, own, wts)
-        total = at.sum(axis=0)
-        hi = np.zeros(mesh.n)
-        lo = np.full(mesh.n, np.inf)
-        np.maximum.at(hi, own, total)
-        np.minimum.at(lo, own, total)
-        which = (hi > 0.0) & (hi - lo > SPREAD * hi) & which
+    for light in range(out.shape[0]):
+        e0 = out[light]
+        which = varying_cells(mesh, e0, 1e-3 * float(e0.max(initial=0.0)))
+        for level in (LEVEL, DEEP):
+            if not which.any():
+                break
+            pts, own, wts = cell_samples(mesh, which, level)
+            at = np.asarray(direct_at(light, pts, own), dtype=np.float64).reshape(len(own))
+            out[light] = cell_means(out[light][None], at[None], own, wts)[0]
+            hi = np.zeros(mesh.n)
+            lo = np.full(mesh.n, np.inf)
+            np.maximum.at(hi, own, at)
+            np.minimum.at(lo, own, at)
+            which = (hi > 0.0) & (hi - lo > SPREAD * hi) & which
     return out

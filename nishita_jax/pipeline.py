@@ -29,6 +29,7 @@ from numpy.typing import DTypeLike
 
 from ._types import Array, Float, Int, NDArray
 from .celldirect import mean_direct
+from .en12464 import check_requirements, surface_results
 from .errors import InternalError, SceneError
 from .formfactor import AbstractFormFactors, DenseFormFactors, mesh_operator
 from .geometry import ConvexPolyhedron
@@ -245,9 +246,9 @@ def _direct_light(scene: Scene, mesh: Mesh, positions: Float[NDArray, "n 3"], ta
     direct_mesh = direct_illuminance(positions, mesh.normals, scene.lights, occluders, owner=mesh_owner,
                                      length_scale=scale, shadows=shadows)
     # what a cell emits is its mean direct light: integrate it where it varies across the cell
-    def direct_at(points: NDArray, own: NDArray) -> NDArray:
-        return direct_illuminance(points, mesh.normals[own], scene.lights, occluders, owner=mesh_owner[own],
-                                  length_scale=scale, shadows=shadows).per_light
+    def direct_at(light: int, points: NDArray, own: NDArray) -> NDArray:
+        return direct_illuminance(points, mesh.normals[own], scene.lights[light : light + 1], occluders,
+                                  owner=mesh_owner[own], length_scale=scale, shadows=shadows).total
 
     L = len(scene.lights)
     if mesh.n and L:
@@ -335,6 +336,14 @@ class Result:
     seconds: dict[str, float]
     #: (T,) lux, the estimated discretisation error of target_total (`error_estimate`), None without a coarse pass
     target_error: Float[NDArray, " T"] | None = None
+    #: the initial values (every light scale 1) where the scene's maintenance
+    #: factors are not all 1: this result is then the maintained one
+    initial: "Result | None" = None
+
+    @property
+    def maintenance_factors(self) -> Float[NDArray, " L"]:
+        """(L,) the maintenance factor of each light in this result (CIE 97; 1: initial values)."""
+        return np.ones(len(self.scene.lights)) if self.initial is None else self.scene.maintenance_factors()
 
     @property
     def mesh_points(self) -> int:
@@ -378,14 +387,18 @@ class Result:
         for k, name in enumerate(t.names):
             yield name, t.points[k], t.normals[k], self.target_direct[k], self.target_indirect[k], self.target_total[k]
 
-    def grid_stats(self) -> list[dict[str, str | float]]:
-        """Per grid: name, min, mean, max (lux) and uniformity min / mean."""
-        out: list[dict[str, str | float]] = []
-        for name, sl in self.prepared.targets.grid_slices:
-            e = self.target_total[sl]
-            mean = float(e.mean())
-            out.append({"name": name, "min": float(e.min()), "mean": mean, "max": float(e.max()),
-                        "uniformity": float(e.min() / mean) if mean > 0 else 0.0})
+    def grid_stats(self) -> list[dict[str, JSONValue]]:
+        """Per grid: name, min, mean, max (lux), uniformity min / mean, the EN 12464-1 results
+        (`en12464.surface_results`: Em, Emin, Emax, U0, Ud) and, where the grid sets
+        requirements, each one's check and ``pass``."""
+        out: list[dict[str, JSONValue]] = []
+        for grid, (name, sl) in zip(self.scene.grids, self.prepared.targets.grid_slices):
+            en = surface_results(self.target_total[sl])
+            entry: dict[str, JSONValue] = {"name": name, "min": en["Emin"], "mean": en["Em"], "max": en["Emax"], "uniformity": en["U0"], **en}
+            if grid.require:
+                checks = check_requirements(en, grid.require)
+                entry.update(require=dict(grid.require), checks=checks, **{"pass": all(c["pass"] for c in checks)})
+            out.append(entry)
         return out
 
     def summary(self) -> dict[str, JSONValue]:
@@ -407,14 +420,27 @@ class Result:
                 for k, (n, d, i) in enumerate(zip(self.sensor_names, self.sensor_direct, self.sensor_indirect))
             ],
             "skipped": self.prepared.stats.summary(),
+            **self._maintenance(),
         })
         assert isinstance(out, dict)
         return out
 
+    def _maintenance(self) -> dict[str, JSONValue]:
+        """The JSON's maintenance factors and, where they are not all 1, the initial values."""
+        if self.initial is None:
+            return {}
+        init = self.initial
+        return {"maintenance_factor": float(self.scene.maintenance_factor),
+                "light_maintenance_factors": [float(m) for m in self.maintenance_factors],
+                "initial": {"grids": init.grid_stats(),
+                            "sensors": [{"name": n, "direct": float(d), "indirect": float(i), "total": float(d + i)}
+                                        for n, d, i in zip(init.sensor_names, init.sensor_direct, init.sensor_indirect)]}}
+
 
 def evaluate(prepared: Prepared, reflectance: dict[str, float] | None = None, light_scale: Sequence[float] | None = None,
              method: Method | None = None) -> Result:
-    """The interreflection at `reflectance` (materials not named keep the scene's) and `light_scale` (L,), default 1.
+    """The interreflection at `reflectance` (materials not named keep the scene's) and `light_scale` (L,),
+    default the scene's maintenance factors (`Scene.maintenance_factors`: 1 unless the scene gives them).
 
     method: default from the scene (`method_for`).  An "auto" series that
     does not converge is replaced by the linear solve (said in `Result.method`).
@@ -423,7 +449,7 @@ def evaluate(prepared: Prepared, reflectance: dict[str, float] | None = None, li
     method = method if method is not None else method_for(scene)
     t0 = time.perf_counter()
     rho = jnp.asarray(prepared.reflectance_vector(reflectance))
-    scale = jnp.ones(len(scene.lights)) if light_scale is None else jnp.asarray(light_scale, dtype=rho.dtype)
+    scale = jnp.asarray(scene.maintenance_factors() if light_scale is None else light_scale, dtype=rho.dtype)
     total, e0, d_t, i_t, sol = _model_jit(prepared.arrays, prepared.operator, rho, scale, method, prepared.basis)
     code = result_name(sol.result)
     name = type(method).__name__
@@ -471,8 +497,16 @@ def error_estimate_of(fine: Float[NDArray, " T"], coarse: Float[NDArray, " T"], 
 
 def solve_scene(scene: Scene, *, width: float | None = None, dtype: DTypeLike | None = None, warm_start: bool = False,
                 error_estimate: bool | None = None) -> Result:
-    """`evaluate` of `prepare` (same options): what ``nishita-jax solve`` runs (with error_estimate=True)."""
-    return evaluate(prepare(scene, width=width, dtype=dtype, warm_start=warm_start, error_estimate=error_estimate))
+    """`evaluate` of `prepare` (same options): what ``nishita-jax solve`` runs (with error_estimate=True).
+
+    Maintained values where the scene gives maintenance factors, with the
+    initial ones (every light at 1) in `Result.initial`.
+    """
+    prepared = prepare(scene, width=width, dtype=dtype, warm_start=warm_start, error_estimate=error_estimate)
+    result = evaluate(prepared)
+    if np.all(scene.maintenance_factors() == 1.0):
+        return result
+    return dataclasses.replace(result, initial=evaluate(prepared, light_scale=np.ones(len(scene.lights))))
 
 
 def render_scene(scene: Scene, *, view: str = "luminance", samples: int | None = None, isolux: bool = False) -> Picture:

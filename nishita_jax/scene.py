@@ -37,9 +37,10 @@ from . import rules
 from ._polyclip import clip_halfspaces, pad_polygons, polygon_area_batch
 from ._tolerance import TOL
 from ._types import Float, Int, NDArray
+from .en12464 import requirement_rule
 from .errors import ArgumentError, SceneError
 from .geometry import ConvexPolyhedron, inside_polygon, polygon_area, polygon_normal
-from .lights import AreaLight, IESPointLight, Light, LinearLight, PointLight, PolyhedronLight
+from .lights import AreaLight, IESPointLight, LDTPointLight, Light, LinearLight, PointLight, PolyhedronLight
 
 __all__ = [
     "SceneError",
@@ -47,6 +48,7 @@ __all__ = [
     "Patch",
     "PointLight",
     "IESPointLight",
+    "LDTPointLight",
     "LinearLight",
     "AreaLight",
     "PolyhedronLight",
@@ -62,6 +64,7 @@ __all__ = [
     "length_scale_of",
     "place_patch",
     "check_grid_axes",
+    "maintenance_rule",
     "MAX_GRID_SIDE",
     "MAX_GRID_POINTS",
     "MAX_BOUNCES",
@@ -200,11 +203,14 @@ class Grid:
     nu: int
     nv: int
     normal: Float[NDArray, " 3"]
+    #: EN 12464-1 minimums on its results, (quantity, value) (`en12464.REQUIREMENTS`)
+    require: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         for key in ("origin", "u", "v"):
             object.__setattr__(self, key, np.asarray(getattr(self, key), dtype=np.float64))
         object.__setattr__(self, "normal", _unit(self.normal))
+        object.__setattr__(self, "require", tuple(self.require.items()) if isinstance(self.require, Mapping) else tuple(self.require))
 
     def check(self, where: str) -> None:
         """Refuse counts out of range, vectors that are not finite, a zero u or v with
@@ -212,6 +218,7 @@ class Grid:
         check_grid_axes(where, self.nu, self.nv, self.u, self.v)
         _vector(self.origin, f"{where}.origin")
         rules.nonzero(_vector(self.normal, f"{where}.normal"), rules.at(f"{where}.normal"))
+        requirement_rule(dict(self.require), rules.at(f"{where}.require"))
 
     def points(self) -> Float[NDArray, "n 3"]:
         """Points with i (along u) fastest, as in the CSV."""
@@ -298,6 +305,11 @@ def face_offsets(surfaces: Sequence[Surface]) -> Int[NDArray, " S1"]:
     return np.concatenate([[0], np.cumsum(counts, dtype=np.int64)]).astype(np.int64)
 
 
+def maintenance_rule(value: object, err: rules.Err) -> float:
+    """A maintenance factor: maintained / initial illuminance, a number in (0, 1]."""
+    return rules.number(value, err, lo=0.0, hi=1.0, lo_open=True)
+
+
 def length_scale_of(surfaces: Sequence[Surface], lights: Sequence["Light"]) -> float:
     """The diagonal of the bounding box of the surfaces and light sources: the unit of every tolerance.
 
@@ -378,6 +390,10 @@ class Scene:
     #: absolute paths of the files the scene was read from (the scene file,
     #: its IES and mesh files): what no command may write over
     inputs: tuple[str, ...] = ()
+    #: CIE 97: the whole installation's maintenance factor, in (0, 1]
+    maintenance_factor: float = 1.0
+    #: each light's own, in (0, 1] (empty: 1 for every light); it multiplies the scene's
+    light_maintenance: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         for key in ("solids", "patches", "sensors", "grids"):
@@ -410,6 +426,18 @@ class Scene:
             sensor.check(f"sensor[{k}]")
         for k, grid in enumerate(self.grids):
             grid.check(f"grid[{k}]")
+        object.__setattr__(self, "maintenance_factor", maintenance_rule(self.maintenance_factor, rules.at("maintenance_factor")))
+        if self.light_maintenance:
+            if len(self.light_maintenance) != len(self.lights):
+                raise SceneError(f"light_maintenance: one factor per light ({len(self.lights)}), got {len(self.light_maintenance)}")
+            object.__setattr__(self, "light_maintenance", tuple(
+                maintenance_rule(m, rules.at(f"light[{k}].maintenance_factor")) for k, m in enumerate(self.light_maintenance)))
+
+    def maintenance_factors(self) -> Float[NDArray, " L"]:
+        """(L,) each light's maintenance factor times the scene's (CIE 97): the light
+        scales of maintained values, which `pipeline.evaluate` applies by default."""
+        own = np.asarray(self.light_maintenance, dtype=np.float64) if self.light_maintenance else np.ones(len(self.lights))
+        return self.maintenance_factor * own
 
     @property
     def surfaces(self) -> tuple[Surface, ...]:
