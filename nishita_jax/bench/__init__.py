@@ -60,11 +60,10 @@ References: ``integrating-sphere``: closed form at every point, the exact
 direct illuminance I cos(theta) / d^2 plus rho Phi / ((1 - rho) A) for the
 polyhedron's own area A (the flux balance of a closed uniform enclosure; the
 indirect illuminance of the polyhedron is uniform to the spread printed).
-Elsewhere no closed form gives the sensors: the reference is the per-point
-median of the finest settings of the three systems (so that one system's
-outlier, such as nishita-jax's discretisation next to a contact line or a
-Monte Carlo outlier, does not move it), and their mutual spread is printed;
-errors below that spread are not resolved.  For ``closed-room`` the mean is
+Elsewhere no closed form gives the sensors: the reference is the room's
+stored independent reference (``references``: Mitsuba 3 with null-BSDF
+sources, 16 seeds, up to 2^22 paths per point, its standard error printed),
+which none of the systems measured votes in.  For ``closed-room`` the mean is
 also checked against the exact flux balance (absorbed = emitted).
 
 Workloads (the targets of the issue are checked on these)
@@ -106,6 +105,15 @@ Workloads (the targets of the issue are checked on these)
   re-evaluation after the first 100 times faster than re-running the faster
   peer.
 
+``references``: the stored references of the rooms without a closed form
+(`references`), checked against their scenes (a reference whose exported
+scene has changed is refused as stale) and summarised; with
+``--regenerate [--room NAME] [--seeds N] [--spp N]`` path-traced again.
+``accuracy``: nishita-jax at its default settings (and ``--width W``, repeated
+for a ladder) on every room with a stored reference: RMS and worst relative
+error of sensor and grid totals, the reference's standard error beside,
+cold wall time and mesh points (`accuracy`).
+
 ``skips``: what each stage skipped and what that saved, from
 ``Result.summary()["skipped"]``.  ``stress``: the slower variants of
 ``tests/test_stress.py`` (reflectance 0.999, 1 mm to 1 km, float32, edges
@@ -115,7 +123,8 @@ hair's breadth from a wall), each printing its error.
 Timings on a shared machine are noisy: the load average is printed before
 and after each suite and stored in the JSON.
 
-Layout: `metrics` (references and error arithmetic), `measure`
+Layout: `metrics` (references and error arithmetic), `references` (the
+stored Mitsuba references), `accuracy` (the suite scored on them), `measure`
 (fresh-process workers), `kernels` (the interreflection core's timed
 cases), `known` (the closed-form suites), `core` (rows, ladders, scoring),
 `peers`, `workloads` (W1-W4), `stress` (skips and stress), `micro` (the
@@ -140,6 +149,8 @@ from .metrics import median_reference, relative_errors, setting_for_error, spher
 from .micro import suite_direct, suite_fit, suite_render, suite_shadows, suite_solve, suite_visibility
 from .output import write_outputs
 from .peers import suite_peers
+from .accuracy import suite_accuracy
+from .references import suite_references
 from .stress import (
     EDGE_SENSORS,
     edge_scene_pair,
@@ -177,6 +188,8 @@ __all__ = [
     "suite_direct",
     "suite_fit",
     "suite_peers",
+    "suite_accuracy",
+    "suite_references",
     "suite_render",
     "suite_shadows",
     "suite_skips",
@@ -193,13 +206,13 @@ __all__ = [
 ]
 
 #: the suites a run without names runs (against the peers, the workloads, known answers)
-SUITES = ("energy", "convergence", "sphere", "stages", "peers", "w1", "w2", "w3", "w4", "skips", "stress")
+SUITES = ("energy", "convergence", "sphere", "stages", "references", "accuracy", "peers", "w1", "w2", "w3", "w4", "skips", "stress")
 #: the micro-benchmarks of the stages (`micro`): only when named
 MICRO = ("direct", "shadows", "visibility", "solve", "fit", "render")
 QUICK_DEFAULT = ("peers", "w1", "w4", "skips")
 
 _SUITE_FUNCTIONS: dict[str, Callable[[Bench], None]] = {
-    "peers": suite_peers, "w1": suite_w1, "w2": suite_w2, "w3": suite_w3, "w4": suite_w4, "skips": suite_skips, "stress": suite_stress,
+    "references": suite_references, "accuracy": suite_accuracy, "peers": suite_peers, "w1": suite_w1, "w2": suite_w2, "w3": suite_w3, "w4": suite_w4, "skips": suite_skips, "stress": suite_stress,
     "direct": suite_direct, "shadows": suite_shadows, "visibility": suite_visibility, "solve": suite_solve, "fit": suite_fit,
     "render": suite_render,
 }
@@ -213,6 +226,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                                             f"with --quick: {', '.join(QUICK_DEFAULT)})")
     p.add_argument("--quick", action="store_true", help="small ladders and one peer setting each, no W2/W3: under two minutes")
     p.add_argument("--out", default="bench-out", help="folder for bench.md, bench.json and bench.png (default ./bench-out)")
+    p.add_argument("--room", action="append", help="references, accuracy: only this room (repeat for more)")
+    p.add_argument("--width", type=float, action="append", help="accuracy: also this mesh width, m (repeat for a ladder)")
+    p.add_argument("--regenerate", action="store_true", help="references: path-trace the stored references again (long)")
+    p.add_argument("--seeds", type=int, help="references --regenerate: independent seeds per room (default 16)")
+    p.add_argument("--spp", type=int, help="references --regenerate: paths per point per seed (default 2^18)")
     args = p.parse_args(argv)
     suites = args.suite or list(QUICK_DEFAULT if args.quick else SUITES)
     for s in suites:
@@ -220,7 +238,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             p.error(f"unknown suite {s} (choose from {', '.join(SUITES + MICRO)})")
     if args.quick and ({"w2", "w3"} & set(suites)):
         p.error("--quick leaves out W2 and W3 (they need minutes)")
-    bench = Bench(out=os.path.abspath(args.out), quick=args.quick)
+    bench = Bench(out=os.path.abspath(args.out), quick=args.quick,
+                  options={"rooms": args.room, "regenerate": args.regenerate, "seeds": args.seeds, "spp": args.spp,
+                           "widths": args.width})
     started = datetime.datetime.now().isoformat(timespec="seconds")
     load_before = load_average()
     print(f"nishita-jax bench: {', '.join(suites)}{' (quick)' if args.quick else ''}; load {load_before} on {os.cpu_count()} CPUs; "

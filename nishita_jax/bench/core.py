@@ -58,6 +58,8 @@ class Bench:
     notes: list = dataclasses.field(default_factory=list)
     sections: dict = dataclasses.field(default_factory=dict)
     peers: dict = dataclasses.field(default_factory=peers_available)
+    #: options of single suites from the command line (references: rooms, regenerate, seeds, spp)
+    options: dict = dataclasses.field(default_factory=dict)
 
     def folder(self, *parts: str) -> str:
         path = os.path.join(self.out, "work", *parts)

@@ -149,6 +149,18 @@ def _worker_mitsuba(req: dict, t_start: float) -> dict:
     return {"lux": np.asarray(lux).tolist(), "times": times, "peak_mib": peak_mib()}
 
 
+def _worker_mitsuba_seeds(req: dict, t_start: float) -> dict:
+    """One estimate per seed of every point of an exported scene: the samples of a reference."""
+    import mitsuba as mi  # optional: only the bench's peers need it
+
+    per_seed, times = [], []
+    for seed in req["seeds"]:
+        values, seconds = run_mitsuba(req["xml"], int(req["spp"]), variant=req["variant"], seed=int(seed))
+        per_seed.append(np.asarray(values).tolist())
+        times.append(seconds)
+    return {"per_seed": per_seed, "times": times, "mitsuba": mi.__version__, "peak_mib": peak_mib()}
+
+
 def _worker_mitsuba_image(req: dict, t_start: float) -> dict:
     reset_peak()
     times = []
@@ -207,6 +219,7 @@ _WORKERS: dict[str, Callable[[dict, float], dict]] = {
     "radiance": _worker_radiance,
     "radiance_rays": _worker_radiance_rays,
     "mitsuba": _worker_mitsuba,
+    "mitsuba_seeds": _worker_mitsuba_seeds,
     "mitsuba_image": _worker_mitsuba_image,
     "render": _worker_render,
     "w4": _worker_w4,

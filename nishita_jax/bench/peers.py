@@ -1,4 +1,10 @@
-"""The peers suite: nishita-jax, Radiance and Mitsuba 3 on the same exported scenes."""
+"""The peers suite: nishita-jax, Radiance and Mitsuba 3 on the same exported scenes.
+
+Scored against closed forms where there are (the integrating sphere; the
+closed room's flux balance besides) and elsewhere against the stored
+independent reference of the room (`references`), never a vote among the
+systems measured.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +15,7 @@ from typing import Sequence
 import numpy as np
 
 from .._types import NDArray
+from ..errors import UsageError
 from ..examples import load_example
 from ..examples.builders import peer_compatible, with_centroid_sensors
 from ..export import export_mitsuba, export_radiance
@@ -16,10 +23,12 @@ from ..pipeline import evaluate, prepare
 from ..scene import Scene
 from ..sensors import scene_targets
 from ..stats import JSONValue
+from .accuracy import reference_values
 from .core import Bench, Row, finest_row, mitsuba_rows, nishita_rows, radiance_rows, score, write_scene
 from .known import absorbed_flux
 from .measure import load_average, spawn
-from .metrics import median_reference, relative_errors, rms, sphere_reference
+from .metrics import relative_errors, rms, sphere_reference
+from .references import load_reference
 
 __all__ = ["suite_peers"]
 
@@ -78,18 +87,20 @@ def suite_peers(bench: Bench, only: Sequence[str] | None = None) -> None:
             info["spread"] = {f"{s} finest ({r.settings}) vs closed form (RMS)": rms(relative_errors(r.lux, ref))
                               for s, r in finest.items() if r is not None}
         else:
+            # the stored independent reference: no system here votes in it
+            try:
+                stored = load_reference(problem)
+            except UsageError as exc:
+                bench.say(f"  {problem}: {exc}; its rows are not scored")
+                bench.rows.extend(rows)
+                continue
+            ref, stderr = reference_values(stored, scene_targets(scene).names)
+            info["reference"] = (f"stored Mitsuba 3 reference (nishita_jax/examples/references/{problem}.json): {len(stored.seeds)} seeds, "
+                                 f"{stored.paths_per_point} paths per point, Mitsuba {stored.mitsuba} {stored.variant}")
+            info["reference_stderr_rms"] = rms(stderr / np.maximum(np.abs(ref), 1e-300))
             finest = {s: finest_row(rows, s) for s in ("nishita-jax", "Radiance", "Mitsuba")}
-            finest = {s: r for s, r in finest.items() if r is not None}
-            if len(finest) < 2:
-                nj = finest.get("nishita-jax")
-                if nj is None:
-                    bench.say(f"  {problem}: no result to compare against")
-                    continue
-                ref, info["reference"], info["spread"] = np.asarray(nj.lux), f"nishita-jax {nj.settings} alone (no peer ran)", {}
-            else:
-                ref, spread = median_reference({f"{s} ({r.settings})": np.asarray(r.lux) for s, r in finest.items()})
-                info["reference"] = "per-point median of " + ", ".join(f"{s} {r.settings}" for s, r in finest.items())
-                info["spread"] = spread
+            info["spread"] = {f"{s} finest ({r.settings}) vs reference (RMS)": rms(relative_errors(r.lux, ref))
+                              for s, r in finest.items() if r is not None}
         if problem == "closed-room":
             info["flux_balance"] = _flux_balance_rows(scene, [r for r in rows if r.system == "nishita-jax" and r.extra.get("method") == "auto"])
         if problem.startswith("computer-room") and not bench.quick:

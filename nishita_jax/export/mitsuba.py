@@ -201,19 +201,21 @@ def export_mitsuba(
     return path
 
 
-def run_mitsuba(path: str | os.PathLike, spp: int = 1024, *, variant: str = "scalar_rgb") -> tuple[Float[NDArray, " T"], float]:
+def run_mitsuba(path: str | os.PathLike, spp: int = 1024, *, variant: str = "scalar_rgb", seed: int = 0) -> tuple[Float[NDArray, " T"], float]:
     """Render every point sensor of an `export_mitsuba` scene; (lux in CSV order, wall seconds).
 
     variant: "scalar_rgb" needs no LLVM; "llvm_ad_rgb" is faster but needs a
-    libLLVM that Dr.Jit can drive (``DRJIT_LIBLLVM_PATH``, LLVM 16 or newer).
-    Sensor k is rendered with seed k, so points are independent samples.
+    libLLVM that Dr.Jit can drive (``DRJIT_LIBLLVM_PATH``; LLVM 15 and 16 fail
+    to compile its kernels here, 19 works).  Sensor k of T is rendered with
+    seed ``seed * T + k``, so points, and runs with different `seed`, are
+    independent samples.
     """
     try:
         import mitsuba as mi
     except ImportError:
         raise PeerMissingError("Mitsuba 3 is not installed (pip install mitsuba)") from None
-    if spp < 1:
-        raise ArgumentError(f"spp must be at least 1 (got {spp})")
+    if spp < 1 or seed < 0:
+        raise ArgumentError(f"spp must be at least 1 and seed at least 0 (got {spp}, {seed})")
     mi.set_variant(variant)
     t0 = time.perf_counter()
     scene = mi.load_file(os.fspath(path))
@@ -221,7 +223,7 @@ def run_mitsuba(path: str | os.PathLike, spp: int = 1024, *, variant: str = "sca
     weights = np.array([0.2126, 0.7152, 0.0722])  # linear sRGB luminance: a grey scene has equal channels
     lux = np.empty(len(sensors))
     for k, sensor in enumerate(sensors):
-        img = np.asarray(mi.render(scene, sensor=sensor, spp=int(spp), seed=k), dtype=np.float64).reshape(-1)[:3]
+        img = np.asarray(mi.render(scene, sensor=sensor, spp=int(spp), seed=int(seed) * len(sensors) + k), dtype=np.float64).reshape(-1)[:3]
         lux[k] = np.pi * float(img @ weights)
     seconds = time.perf_counter() - t0
     if not np.all(np.isfinite(lux)):
