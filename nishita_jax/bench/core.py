@@ -135,8 +135,9 @@ def nishita_rows(bench: Bench, problem: str, path: str, npoints: int, widths: Se
                                                      "mesh_points": r["mesh_points"], "form_factors": r["form_factors"],
                                                      "prepare_cold": r["prepare_cold"], "stage_seconds": r["stage_seconds"],
                                                      "default": w is None, "x64": x64}))
+            warm_s = res["rows"][0]["warm"]
             print(f"  {problem}: nishita-jax {'f64' if x64 else 'f32'} w={w}: cold {res['rows'][0]['cold']:.2f} s "
-                  f"warm {res['rows'][0]['warm']:.2f} s ({res['rows'][0]['mesh_points']} mesh points)")
+                  f"warm {'-' if warm_s is None else f'{warm_s:.2f}'} s ({res['rows'][0]['mesh_points']} mesh points)")
             sys.stdout.flush()
     return rows
 

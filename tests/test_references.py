@@ -1,0 +1,107 @@
+"""The stored Mitsuba references and the accuracy suite's arithmetic (bench/references.py, bench/accuracy.py)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from nishita_jax.bench.accuracy import accuracy_figures, reference_values
+from nishita_jax.bench.references import (
+    REFERENCE_ROOMS,
+    Reference,
+    load_reference,
+    make_reference,
+    reference_path,
+    reference_scene,
+    scene_hash,
+    write_reference,
+)
+from nishita_jax.errors import ArgumentError, UsageError
+from nishita_jax.examples.builders import closed_room_scene
+from nishita_jax.sensors import scene_targets
+
+
+def _synthetic(per_seed, names=("a", "b", "c")) -> Reference:
+    return Reference("synthetic", tuple(names), np.asarray(per_seed, dtype=np.float64), tuple(range(len(per_seed))), 1000,
+                     "0" * 64, "test", "scalar_rgb")
+
+
+@pytest.mark.parametrize("name", REFERENCE_ROOMS)
+def test_the_stored_reference_loads_and_matches_its_scene(name):
+    ref = load_reference(name)  # refuses a stale one
+    scene, dropped = reference_scene(name)
+    assert ref.names == tuple(scene_targets(scene).names) and ref.dropped == dropped
+    assert len(ref.seeds) >= 4 and len(set(ref.seeds)) == len(ref.seeds)
+    assert ref.per_seed.shape == (len(ref.seeds), len(ref.names))
+    assert np.all(ref.mean > 0) and np.all(ref.stderr > 0)
+    # the stored summary is what the per-seed estimates give
+    with open(reference_path(name)) as fh:
+        d = json.load(fh)
+    assert np.allclose(d["mean"], ref.mean, rtol=1e-12) and np.allclose(d["stderr"], ref.stderr, rtol=1e-12)
+    assert d["paths_per_point"] == ref.spp_per_seed * len(ref.seeds)
+
+
+def test_a_stale_reference_is_refused(tmp_path):
+    name = REFERENCE_ROOMS[0]
+    with open(reference_path(name)) as fh:
+        d = json.load(fh)
+    d["scene_hash"] = "f" * 64
+    path = str(tmp_path / "stale.json")
+    with open(path, "w") as fh:
+        json.dump(d, fh)
+    with pytest.raises(UsageError, match="stale"):
+        load_reference(name, path=path)
+    assert load_reference(name, path=path, check=False).scene_hash == "f" * 64
+    with pytest.raises(UsageError, match="no stored reference for 'attic'"):
+        load_reference("attic")
+
+
+def test_the_scene_hash_sees_geometry_materials_and_sources():
+    base = closed_room_scene()
+    h = scene_hash(base)
+    assert scene_hash(closed_room_scene()) == h
+    assert scene_hash(closed_room_scene(size=(4.0, 3.0, 2.501))) != h
+    assert scene_hash(closed_room_scene(rho=0.51)) != h
+    assert scene_hash(closed_room_scene(intensity=501.0)) != h
+
+
+def test_accuracy_arithmetic_against_hand_figures():
+    ref = _synthetic([[1.0, 2.0, 4.0], [3.0, 2.0, 6.0]])
+    assert np.allclose(ref.mean, [2.0, 2.0, 5.0]) and np.allclose(ref.stderr, [1.0, 0.0, 1.0])
+    fig = accuracy_figures(np.array([2.2, 1.9, 5.0]), ref)
+    assert fig["rms"] == pytest.approx(math.sqrt((0.1**2 + 0.05**2) / 3))
+    assert fig["worst"] == pytest.approx(0.1) and fig["worst at"] == "a"
+    assert fig["stderr rms"] == pytest.approx(math.sqrt((0.5**2 + 0.2**2) / 3))
+    assert fig["resolved"] is False and fig["paths/point"] == 2000
+    # a subset in another order picks the points by name
+    sub = accuracy_figures(np.array([5.5, 1.0]), ref, names=["c", "a"])
+    assert sub["rms"] == pytest.approx(math.sqrt((0.1**2 + 0.5**2) / 2)) and sub["worst"] == pytest.approx(-0.5)
+    assert sub["worst at"] == "a"
+    mean, se = reference_values(ref, ["b", "c"])
+    assert np.allclose(mean, [2.0, 5.0]) and np.allclose(se, [0.0, 1.0])
+
+
+def test_accuracy_refuses_what_it_cannot_score():
+    ref = _synthetic([[1.0, 2.0, 4.0], [3.0, 2.0, 6.0]])
+    with pytest.raises(ArgumentError):
+        accuracy_figures(np.array([1.0, np.nan, 2.0]), ref)
+    with pytest.raises(ArgumentError):
+        accuracy_figures(np.array([1.0, 2.0]), ref)
+    with pytest.raises(UsageError, match="no point named 'z'"):
+        reference_values(ref, ["a", "z"])
+
+
+def test_a_fresh_short_run_agrees_with_the_stored_reference(tmp_path):
+    """Independent seeds (1000+) at a few hundred paths: within their joint standard error of the stored mean."""
+    pytest.importorskip("mitsuba")
+    stored = load_reference("closed-room")
+    fresh = make_reference("closed-room", str(tmp_path), seeds=4, spp=512, first_seed=1000)
+    assert fresh.names == stored.names and fresh.seeds == (1000, 1001, 1002, 1003)
+    z = (fresh.mean - stored.mean) / np.hypot(fresh.stderr, stored.stderr)
+    assert np.all(np.isfinite(z)) and np.median(np.abs(z)) < 2.0
+    # and a reference written and read back is the same
+    back = load_reference("closed-room", path=write_reference(fresh, str(tmp_path / "r.json")), check=False)
+    assert np.array_equal(back.per_seed, fresh.per_seed) and back.seeds == fresh.seeds
