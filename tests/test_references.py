@@ -12,6 +12,7 @@ from nishita_jax.bench.accuracy import accuracy_figures, reference_values
 from nishita_jax.bench.references import (
     REFERENCE_ROOMS,
     Reference,
+    extend_reference,
     load_reference,
     make_reference,
     reference_path,
@@ -102,6 +103,10 @@ def test_a_fresh_short_run_agrees_with_the_stored_reference(tmp_path):
     assert fresh.names == stored.names and fresh.seeds == (1000, 1001, 1002, 1003)
     z = (fresh.mean - stored.mean) / np.hypot(fresh.stderr, stored.stderr)
     assert np.all(np.isfinite(z)) and np.median(np.abs(z)) < 2.0
+    # more seeds follow the last ones and keep the first estimates
+    more = extend_reference(fresh, str(tmp_path), 6)
+    assert more.seeds == (1000, 1001, 1002, 1003, 1004, 1005) and np.array_equal(more.per_seed[:4], fresh.per_seed)
+    assert more.paths_per_point == 6 * 512 and extend_reference(more, str(tmp_path), 5) is more
     # and a reference written and read back is the same
-    back = load_reference("closed-room", path=write_reference(fresh, str(tmp_path / "r.json")), check=False)
-    assert np.array_equal(back.per_seed, fresh.per_seed) and back.seeds == fresh.seeds
+    back = load_reference("closed-room", path=write_reference(more, str(tmp_path / "r.json")), check=False)
+    assert np.array_equal(back.per_seed, more.per_seed) and back.seeds == more.seeds

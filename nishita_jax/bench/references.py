@@ -16,7 +16,8 @@ version and variant, and a hash of the exported Mitsuba scene (geometry,
 materials and sources as the peer is given them): `load_reference` refuses
 a reference whose scene has changed since.  ``nishita-jax bench references``
 checks and summarises them; ``--regenerate`` makes them again (long: about
-10 minutes a room on two cores).
+10 minutes a room on two cores), ``--extend --seeds N`` adds seeds to a
+stored one up to N.
 
 Each seed's run renders ``spp`` paths per point (2^18 by default) and the
 seeds are averaged here in float64: Mitsuba sums a pixel's samples in
@@ -47,7 +48,7 @@ from ..sensors import scene_targets
 from .measure import llvm_env, mitsuba_image_variant, spawn
 
 __all__ = ["REFERENCE_ROOMS", "SPP_PER_SEED", "SEEDS", "Reference", "reference_scene", "scene_hash", "reference_path",
-           "load_reference", "make_reference", "write_reference", "relative_stderr", "summary_row", "suite_references"]
+           "load_reference", "make_reference", "extend_reference", "write_reference", "relative_stderr", "summary_row", "suite_references"]
 
 #: the rooms without a closed form that get a stored reference
 REFERENCE_ROOMS = ("office-night", "office-day", "open-plan", "computer-room", "computer-room-day", "closed-room")
@@ -160,6 +161,18 @@ def make_reference(name: str, folder: str, *, seeds: int = SEEDS, spp: int = SPP
                      datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"))
 
 
+def extend_reference(old: Reference, folder: str, seeds: int) -> Reference:
+    """`old` with more seeds, up to `seeds` in all: the new ones follow its last, at its paths per seed."""
+    more = int(seeds) - len(old.seeds)
+    if more <= 0:
+        return old
+    new = make_reference(old.room, folder, seeds=more, spp=old.spp_per_seed, first_seed=max(old.seeds) + 1)
+    if (new.scene_hash, new.names, new.mitsuba, new.variant) != (old.scene_hash, old.names, old.mitsuba, old.variant):
+        raise UsageError(f"reference {old.room}: cannot extend it, its scene or Mitsuba has changed since; regenerate it")
+    return dataclasses.replace(new, per_seed=np.vstack([old.per_seed, new.per_seed]), seeds=old.seeds + new.seeds,
+                               seconds=(old.seconds or 0.0) + (new.seconds or 0.0))
+
+
 def write_reference(ref: Reference, path: str | None = None) -> str:
     """Store `ref` (default: in the package, `reference_path`); the path."""
     path = path or reference_path(ref.room)
@@ -188,17 +201,22 @@ def summary_row(ref: Reference, stale: bool | None = None) -> dict:
 def suite_references(bench) -> None:
     """Check the stored references, or with ``--regenerate`` make them again; print their table.
 
-    bench.options: ``rooms`` (default `REFERENCE_ROOMS`), ``regenerate``, ``seeds``, ``spp``.
+    bench.options: ``rooms`` (default `REFERENCE_ROOMS`), ``regenerate``, ``extend`` (more seeds for a
+    stored reference, up to ``seeds`` in all), ``seeds``, ``spp``.
     """
     opts = bench.options
     rows = []
     for name in opts.get("rooms") or REFERENCE_ROOMS:
         if name not in REFERENCE_ROOMS:
             raise UsageError(f"--room: no reference room '{name}' (available: {', '.join(REFERENCE_ROOMS)})")
-        if opts.get("regenerate"):
+        if opts.get("regenerate") or opts.get("extend"):
             if not bench.peers.get("mitsuba"):
                 raise UsageError("bench references --regenerate needs Mitsuba 3 (pip install mitsuba)")
-            ref = make_reference(name, bench.folder("references", name), seeds=opts.get("seeds") or SEEDS, spp=opts.get("spp") or SPP_PER_SEED)
+            folder = bench.folder("references", name)
+            if opts.get("extend"):
+                ref = extend_reference(load_reference(name), folder, opts.get("seeds") or SEEDS)
+            else:
+                ref = make_reference(name, folder, seeds=opts.get("seeds") or SEEDS, spp=opts.get("spp") or SPP_PER_SEED)
             print(f"  {name}: wrote {write_reference(ref)} ({ref.seconds:.0f} s)")
             rows.append(summary_row(ref, False))
             continue
