@@ -25,16 +25,21 @@ import numpy as np
 from ._types import Bool, Float, Int, NDArray
 from .mesh import Mesh
 
-__all__ = ["VARIES", "LEVEL", "SPREAD", "DEEP", "varying_cells", "cell_triangles", "cell_samples", "cell_means", "mean_direct"]
+__all__ = ["VARIES", "LEVEL", "SPREAD", "DEEP", "DEEP_SHARE", "varying_cells", "cell_triangles", "cell_samples", "cell_means", "mean_direct"]
 
 #: the relative change of the direct light to a grid neighbour above which a cell is integrated
 VARIES = 0.25
 #: each piece's triangles are cut into 4^LEVEL
 LEVEL = 1
-#: cells whose samples still spread by more than this (relative to their largest) are sampled
-#: again at DEEP: a source a few centimetres from a face puts half its flux in one cell's corner
+#: cells whose samples at LEVEL still spread by more than this (relative to the largest) are
+#: sampled again at DEEP: a shadow edge or a source a few centimetres from the face (half its
+#: flux in one corner of a cell) ...
 SPREAD = 0.5
-DEEP = 3
+DEEP = 2
+#: ... at most this fraction of the mesh per light, those whose spread times area is largest
+#: (what they can get wrong of the flux): a sample of an area source in penumbra costs tens of
+#: microseconds
+DEEP_SHARE = 0.02
 
 
 def varying_cells(mesh: Mesh, e0: Float[NDArray, " n"], floor: float) -> Bool[NDArray, " n"]:
@@ -114,8 +119,10 @@ def mean_direct(mesh: Mesh, per_light: Float[NDArray, "L n"],
     direct_at(light, points, owner) gives one light's direct light at points
     on the pieces of mesh points `owner`.  Each light is integrated where
     its own light varies, so that a light's share does not depend on the
-    others (the result stays linear in the sources).  Cells are sampled at
-    LEVEL, and those whose samples still spread by more than SPREAD at DEEP.
+    others (the result stays linear in the sources), and only there (a
+    sample of an area source in penumbra costs tens of microseconds).
+    Cells are sampled at LEVEL, and those whose samples still spread by
+    more than SPREAD at DEEP (at most DEEP_SHARE of the mesh).
     """
     out = np.array(per_light, dtype=np.float64, copy=True)
     for light in range(out.shape[0]):
@@ -127,9 +134,13 @@ def mean_direct(mesh: Mesh, per_light: Float[NDArray, "L n"],
             pts, own, wts = cell_samples(mesh, which, level)
             at = np.asarray(direct_at(light, pts, own), dtype=np.float64).reshape(len(own))
             out[light] = cell_means(out[light][None], at[None], own, wts)[0]
-            hi = np.zeros(mesh.n)
-            lo = np.full(mesh.n, np.inf)
+            hi, lo = np.zeros(mesh.n), np.full(mesh.n, np.inf)
             np.maximum.at(hi, own, at)
             np.minimum.at(lo, own, at)
-            which = (hi > 0.0) & (hi - lo > SPREAD * hi) & which
+            spread = np.where(which & (hi > 0.0), hi - lo, 0.0)
+            which = spread > SPREAD * hi
+            cap = max(1, int(DEEP_SHARE * mesh.n))
+            if which.sum() > cap:
+                score = spread * mesh.area
+                which &= score >= np.sort(score[which])[-cap]
     return out

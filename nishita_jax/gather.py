@@ -32,7 +32,13 @@ from .celldirect import cell_samples
 from .precision import default_float
 from .visibility import Occluders, segments_visible
 
-__all__ = ["gather_matrix", "mesh_gather_matrix", "visible_fraction"]
+__all__ = ["gather_matrix", "mesh_gather_matrix", "visible_fraction", "VISIBLE_LEVEL", "FRACTION_FLOOR"]
+
+#: a shadow-edge cell's visible part is counted over 4^VISIBLE_LEVEL samples per triangle of its
+#: pieces (16 per rectangle; with 4 the office-night's RMS error went from 0.39 % to 0.64 %)
+VISIBLE_LEVEL = 1
+#: cells on a shadow edge whose (unoriented at the target) point factor is below this keep their one ray
+FRACTION_FLOOR = 1e-4
 
 
 @jax.jit
@@ -101,7 +107,21 @@ def visible_fraction(occluders: Occluders, targets: Float[NDArray, "S 3"], mesh:
     if s_count == 0 or n == 0 or occluders.empty:
         return boundary, frac
     a, b = mesh.grid_edges.T
-    si, ei = np.nonzero(visible[:, a] != visible[:, b])
+    # a pair whose point factor is below FRACTION_FLOOR cannot move the target by more than
+    # that when its one ray is wrong; the flips of many such pairs cancel
+    pos = mesh_positions(mesh)
+    r2_min = (1e-6 * mesh.cell_size) ** 2
+    picked = []
+    for s0 in range(0, s_count, 256):  # bounded memory: (256, n, 3) at a time
+        d = pos[None, :, :] - targets[s0 : s0 + 256, None, :]
+        r2 = np.maximum((d * d).sum(axis=2), r2_min[None])
+        cos_j = np.maximum(-(d * mesh.normals[None]).sum(axis=2), 0.0)
+        weight = cos_j * mesh.area[None] / (np.pi * r2 * np.sqrt(r2))
+        flip = (visible[s0 : s0 + 256, a] != visible[s0 : s0 + 256, b]) & (np.maximum(weight[:, a], weight[:, b]) > FRACTION_FLOOR)
+        i_, e_ = np.nonzero(flip)
+        picked.append((i_ + s0, e_))
+    si = np.concatenate([p_[0] for p_ in picked])
+    ei = np.concatenate([p_[1] for p_ in picked])
     boundary[si, a[ei]] = True
     boundary[si, b[ei]] = True
     # a split node's points go with the one its grid holds
@@ -114,7 +134,7 @@ def visible_fraction(occluders: Occluders, targets: Float[NDArray, "S 3"], mesh:
     if len(ps) == 0:
         return boundary, frac
     cells = np.unique(pj)
-    pts, own, wts = cell_samples(mesh, np.isin(np.arange(n), cells))
+    pts, own, wts = cell_samples(mesh, np.isin(np.arange(n), cells), VISIBLE_LEVEL)
     order = np.argsort(own, kind="stable")
     pts, own, wts = pts[order], own[order], wts[order]
     start = np.searchsorted(own, np.arange(n))

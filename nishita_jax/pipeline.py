@@ -161,9 +161,11 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
     t0 = time.perf_counter()
     if not refine:
         coarse = _prepare_on(scene, 2.0 * base, dtype=dtype) if error_estimate else None
+        t1 = time.perf_counter()
         final = _prepare_on(scene, base, unshadowed_operator=unshadowed_operator, dtype=dtype,
                             warm_start=warm_start)
-        return dataclasses.replace(final, coarse=coarse)
+        seconds = final.seconds if coarse is None else {"coarse": t1 - t0, **final.seconds}
+        return dataclasses.replace(final, coarse=coarse, seconds=seconds)
     settings = REFINEMENT
     coarse_width = settings.coarse * base
     coarse = _prepare_on(scene, coarse_width, dtype=dtype)

@@ -33,7 +33,7 @@ import numpy as np
 from ._tolerance import TOL
 from ._types import Bool, Float, Int, NDArray
 from .gather import mesh_gather_matrix, visible_fraction
-from .linear import linear_near_field
+from .linear import LINEAR_REACH, linear_near_field
 from .geometry import inside_polygon, points_inside
 from .mesh import Mesh, interpolation_cells, interpolation_weights, mesh_face_of
 from .scene import Scene, Surface
@@ -242,7 +242,7 @@ def target_weights(mesh: Mesh, positions: Float[NDArray, "n 3"], targets: Target
         rows = mesh_gather_matrix(at, targets.normals[gather_targets], mesh, seen)
         rows *= np.where(boundary, fraction, 1.0)
         rows = linear_near_field(rows, at, targets.normals[gather_targets], mesh, seen, occluders if shadows else None,
-                                 length_scale=length_scale)
+                                 length_scale=length_scale, c=LINEAR_REACH)
     else:
         rows = np.zeros((len(gather_targets), mesh.n))
     return idx, w, gather_targets, rows
