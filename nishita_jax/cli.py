@@ -24,6 +24,7 @@ from typing import IO, Callable, Sequence
 import jax
 
 from . import __version__
+from .budget import check_budget, parse_bytes, show_progress
 from .errors import InputError, UsageError
 from .examples import example_names, example_path
 from .export import export_mitsuba, export_radiance
@@ -32,21 +33,34 @@ from .outputs import Outputs
 from .pictures import check_image_path, write_image
 from .pipeline import render_scene, solve_scene
 from .precision import enable_float64
-from .report import describe_scene, fit_summary, solve_summary, write_fit_json, write_solve_csv, write_solve_json
-from .scene import Scene
+from .report import scene_job, scene_warnings, describe_scene, fit_summary, solve_summary, write_fit_json, write_solve_csv, write_solve_json
+from .scene import MAX_SAMPLES, Scene
 from .scenefile import load_scene
 
 __all__ = ["main"]
 
 
 def _load(args: argparse.Namespace) -> Scene:
+    """The scene of the command line, and its warnings printed on stderr."""
     if args.example is not None:
         if args.scene is not None:
             raise UsageError("give either a scene file or --example NAME, not both")
-        return load_scene(example_path(args.example))
-    if args.scene is None:
+        scene = load_scene(example_path(args.example))
+    elif args.scene is None:
         raise UsageError("a scene file (or --example NAME) is required")
-    return load_scene(args.scene)
+    else:
+        scene = load_scene(args.scene)
+    for warning in scene_warnings(scene):
+        print(f"nishita-jax: warning: {warning}", file=sys.stderr)
+    return scene
+
+
+def _budget(args: argparse.Namespace, scene: Scene, command: str, *, pixels: int = 0, samples: int = 0, mesh: bool = True) -> None:
+    """Refuse, before any work, a job that does not fit in memory (`budget`); announce it when it is long."""
+    job = scene_job(scene, build_mesh(scene) if mesh else None, command, pixels=pixels, samples=samples)
+    check_budget(job, None if args.max_memory is None else parse_bytes(args.max_memory))
+    if job.seconds > 30:
+        print(f"nishita-jax: {job.describe()}", file=sys.stderr)
 
 
 def _text(write: Callable[[IO[str]], None]) -> Callable[[str], None]:
@@ -65,12 +79,22 @@ def cmd_check(args: argparse.Namespace) -> int:
     scene = _load(args)
     t0 = time.perf_counter()
     mesh = build_mesh(scene)
-    print(describe_scene(scene, mesh, seconds=time.perf_counter() - t0))
+    seconds = time.perf_counter() - t0
+    jobs = [scene_job(scene, mesh, "solve")]
+    if scene.camera is not None:
+        jobs.append(scene_job(scene, mesh, "render", pixels=scene.camera.width * scene.camera.height, samples=scene.camera.samples))
+    limit = None if args.max_memory is None else parse_bytes(args.max_memory)
+    for job in jobs:
+        check_budget(job, limit)  # what check accepts, solve and render can do
+    print(describe_scene(scene, mesh, seconds=seconds))
+    for job in jobs:
+        print(job.describe())
     return 0
 
 
 def cmd_solve(args: argparse.Namespace) -> int:
     scene = _load(args)
+    _budget(args, scene, "solve")
     with Outputs(scene.inputs) as outs:
         outs.add("--csv", args.csv)
         outs.add("--json", args.json)
@@ -87,6 +111,9 @@ def cmd_render(args: argparse.Namespace) -> int:
     if args.exr is not None and not args.exr.lower().endswith(".exr"):
         raise UsageError(f"--exr {args.exr}: the file name must end in .exr")
     scene = _load(args)
+    if scene.camera is not None:
+        _budget(args, scene, "render", pixels=scene.camera.width * scene.camera.height,
+                samples=scene.camera.samples if args.samples is None else args.samples)
     with Outputs(scene.inputs) as outs:
         # OpenImageIO picks the format by the file name: the temporaries keep the extension
         outs.add("-o", args.output, suffix=os.path.splitext(args.output)[1])
@@ -104,6 +131,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     from .fit import fit_scene
 
     scene = _load(args)
+    _budget(args, scene, "fit")
     with Outputs(scene.inputs) as outs:
         outs.add("--json", args.json)
         outs.reserve()
@@ -126,6 +154,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     if mitsuba is not None and not mitsuba.lower().endswith(".xml"):
         raise UsageError(f"--mitsuba {mitsuba}: the file name must end in .xml")
     scene = _load(args)
+    _budget(args, scene, "export", mesh=False)
     written: dict[str, str] = {}
     with Outputs(scene.inputs) as outs:
         outs.add("--radiance", radiance, kind="folder")
@@ -168,6 +197,7 @@ def _parser() -> argparse.ArgumentParser:
     def scene_args(q: argparse.ArgumentParser) -> None:
         q.add_argument("scene", nargs="?", help="the scene file (TOML)")
         q.add_argument("--example", metavar="NAME", help=f"a shipped scene instead of a file ({', '.join(example_names())})")
+        q.add_argument("--max-memory", metavar="SIZE", help="refuse a job whose estimated memory exceeds SIZE (4GiB, 500MB; default: the memory free)")
 
     q = sub.add_parser("check", help="validate a scene and print what it holds and its mesh")
     scene_args(q)
@@ -233,8 +263,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _bench_main(argv[1:])
     parser = _parser()
     args = parser.parse_args(argv)
-    if getattr(args, "samples", None) is not None and args.samples < 1:
-        parser.error("--samples must be at least 1")
+    if getattr(args, "samples", None) is not None and not 1 <= args.samples <= MAX_SAMPLES:
+        parser.error(f"--samples must be in 1-{MAX_SAMPLES} (as [camera] samples)")
+    show_progress(True)
     if args.command != "check":
         _enable_compilation_cache()
     try:

@@ -45,6 +45,7 @@ import numpy as np
 from ._tolerance import TOL
 from ._types import Float, NDArray
 from .errors import IESError
+from .inputs import decode_text, read_bytes
 
 __all__ = [
     "IESError",
@@ -55,6 +56,15 @@ __all__ = [
     "ies_candela_toward",
     "c0_across_aim",
 ]
+
+
+#: the most vertical (or horizontal) angles a file may list: a 0.01-degree
+#: table over 0-180 has 18 001; a count beyond is a corrupt file
+MAX_ANGLES = 100_000
+
+#: the largest intensity believed, table times factors (cd): a searchlight
+#: gives about 1e9; far beyond, the illuminance of a room would overflow
+MAX_CANDELA = 1e15
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -190,6 +200,8 @@ def _check_table(v: NDArray, h: NDArray, t: NDArray) -> None:
         )
     if np.any(t < 0.0):
         raise IESError("candela values must not be negative")
+    if t.size and t.max() > MAX_CANDELA:
+        raise IESError(f"a candela value of {t.max():g} is more than any lamp gives (at most {MAX_CANDELA:g} cd): a corrupt file?")
 
 
 def _label(lines: list[str]) -> tuple[str, int]:
@@ -266,12 +278,22 @@ def parse_ies(text: str, source: str = "<string>") -> Photometry:
     _check_tilt(lines[tilt_line], f"{source}, line {tilt_line + 1}")
     numbers = _Numbers(lines, tilt_line, source)
     lamps, lumens, multiplier, nv, nh, ptype, units, width, length, height = numbers.take(10, "lamp and luminaire data")
-    if nv != int(nv) or nh != int(nh) or nv < 1 or nh < 1:
-        raise IESError(f"{source}, line {numbers.line(3)}: the numbers of angles must be positive integers")
+    for value, what in ((nv, "vertical"), (nh, "horizontal")):
+        if not (np.isfinite(value) and value == int(value) and 1 <= value <= MAX_ANGLES):
+            raise IESError(f"{source}, line {numbers.line(3)}: the number of {what} angles must be an integer in 1-{MAX_ANGLES} (got {value:g})")
+    if not (np.isfinite(lamps) and lamps == int(lamps) and lamps >= 1):
+        raise IESError(f"{source}, line {numbers.line(0)}: the number of lamps must be a positive integer (got {lamps:g})")
+    if units not in (1.0, 2.0):
+        raise IESError(f"{source}, line {numbers.line(6)}: the units type must be 1 (feet) or 2 (metres) (got {units:g})")
     if ptype != 1:
-        kind = {2: "B", 3: "A"}.get(int(ptype), str(ptype))
+        kind = {2.0: "B", 3.0: "A"}.get(ptype, f"{ptype:g}")
         raise IESError(f"{source}, line {numbers.line(5)}: photometric type {kind} is not supported; only type C (1)")
     ballast, ballast_lamp, watts = numbers.take(3, "ballast factor, ballast-lamp factor and input watts")
+    # the factors scale every candela value: negative or non-finite light is refused here, naming the file
+    for value, what, line in ((multiplier, "candela multiplier", numbers.line(2)), (ballast, "ballast factor", numbers.line(10)),
+                              (ballast_lamp, "ballast-lamp factor", numbers.line(11))):
+        if not (np.isfinite(value) and value >= 0.0):
+            raise IESError(f"{source}, line {line}: the {what} must be a finite number >= 0 (got {value:g})")
     nv, nh = int(nv), int(nh)
     vertical = numbers.take(nv, f"{nv} vertical angles")
     horizontal = numbers.take(nh, f"{nh} horizontal angles")
@@ -301,12 +323,13 @@ def parse_ies(text: str, source: str = "<string>") -> Photometry:
 
 def load_ies(path: str | os.PathLike) -> Photometry:
     """Read an IES LM-63 file (type C, TILT=NONE)."""
-    try:
-        with open(path, encoding="latin-1") as fh:
-            text = fh.read()
-    except OSError as exc:
-        raise IESError(f"cannot read IES file {os.fspath(path)!r}: {exc.strerror}") from None
-    return parse_ies(text, source=os.fspath(path))
+    path = os.fspath(path)
+
+    def err(message: str) -> IESError:
+        return IESError(f"cannot read IES file {message}")
+
+    text = decode_text(read_bytes(path, err), path, err, encoding="latin-1")
+    return parse_ies(text, source=path)
 
 
 def c0_across_aim(aim: Float[NDArray, " 3"], c0: Float[NDArray, " 3"]) -> Float[NDArray, " 3"] | None:

@@ -3,7 +3,8 @@
 Every source is a small frozen dataclass deriving from `Light` and answers the
 same questions:
 
-* `Light.flux` (lm) and `Light.bounds` ((2, 3) box);
+* `Light.flux` (lm), `Light.bounds` ((2, 3) box) and `Light.corners` (the
+  points whose convex hull is the source: what `placement` checks);
 * `Light.illuminance`: the unshadowed exact illuminance at points, by the
   closed form of its kind (`nishita_jax.direct`);
 * `Light.shadowed`: its shadow test, given those values, the occluders, the
@@ -47,7 +48,7 @@ from ._types import Bool, Float, Int, NDArray
 from .direct import point_illuminance, polygon_illuminance, polyhedron_illuminance, segment_illuminance
 from .errors import ArgumentError, IESError
 from .geometry import ConvexPolyhedron, inside_polygon, polygon_area, polygon_normal, ray_polyhedron_hits
-from .ies import Photometry, c0_across_aim, ies_candela_toward, load_ies
+from .ies import MAX_CANDELA, Photometry, c0_across_aim, ies_candela_toward, load_ies
 from .penumbra import polygon_source_shadowed
 from .shadows import Shadowed, linear_source_shadowed, point_source_shadowed
 
@@ -108,6 +109,11 @@ class Light(abc.ABC):
     @abc.abstractmethod
     def bounds(self) -> Float[NDArray, "2 3"]:
         """(2, 3): the lowest and highest corner of the source's bounding box."""
+
+    def corners(self) -> Float[NDArray, "m 3"]:
+        """(m, 3): points whose convex hull holds the source; this default: the corners of `bounds`."""
+        lo, hi = self.bounds()
+        return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
 
     @abc.abstractmethod
     def illuminance(self, points: Float[NDArray, "N 3"], normals: Float[NDArray, "N 3"]) -> Float[NDArray, " N"]:
@@ -250,7 +256,7 @@ class IESPointLight(Light):
         "photometry": rule.instance_of(Photometry, "a Photometry (nishita_jax.ies)"),
         "aim": rule.direction,
         "c0": rule.ies_c0,
-        "scale": rule.not_negative,
+        "scale": rule.non_negative,
         "path": rule.instance_of(str, "a string"),
     }
 
@@ -272,7 +278,9 @@ class IESPointLight(Light):
 
     def to_dict(self) -> dict[str, object]:
         ph = self.photometry
-        mult = self.scale / (ph.multiplier * ph.ballast_factor * ph.ballast_lamp_factor)
+        factor = ph.multiplier * ph.ballast_factor * ph.ballast_lamp_factor
+        # a file whose factors are 0 gives no light whatever the scene's multiplier
+        mult = self.scale / factor if factor > 0.0 else 1.0
         return {"type": "point", "position": _list(self.position), "ies": self.path,
                 "aim": _list(self.aim), "c0": _list(self.c0), "multiplier": mult}
 
@@ -292,7 +300,11 @@ class IESPointLight(Light):
         aim = aim / np.linalg.norm(aim)
         c0 = c0_across_aim(aim, check("c0", table.vector("c0", [1.0, 0.0, 0.0])))
         multiplier = rule.non_negative(table.number("multiplier", 1.0), "multiplier", table.err, check.fields)
-        scale = multiplier * photometry.multiplier * photometry.ballast_factor * photometry.ballast_lamp_factor
+        scale = multiplier * photometry.factor
+        for key, peak in (("ies", photometry.factor * float(photometry.table.max())), ("multiplier", scale * float(photometry.table.max()))):
+            if not peak <= MAX_CANDELA:
+                raise table.err(key, f"{rel} times its factors{' and this multiplier' if key == 'multiplier' else ''} peaks at "
+                                     f"{peak:g} cd, more than any lamp gives (at most {MAX_CANDELA:g} cd)")
         return cls(position=position, photometry=photometry, aim=aim, c0=c0 / np.linalg.norm(c0), scale=scale, path=rel)
 
 
@@ -315,6 +327,9 @@ class LinearLight(Light):
     def bounds(self) -> Float[NDArray, "2 3"]:
         p = np.stack([self.start, self.end])
         return np.stack([p.min(axis=0), p.max(axis=0)])
+
+    def corners(self) -> Float[NDArray, "m 3"]:
+        return np.stack([self.start, self.end])
 
     def illuminance(self, points: Float[NDArray, "N 3"], normals: Float[NDArray, "N 3"]) -> Float[NDArray, " N"]:
         return segment_illuminance(points, normals, self.start, self.end, self.intensity)
@@ -354,6 +369,9 @@ class AreaLight(Light):
 
     def bounds(self) -> Float[NDArray, "2 3"]:
         return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+
+    def corners(self) -> Float[NDArray, "m 3"]:
+        return self.vertices
 
     def illuminance(self, points: Float[NDArray, "N 3"], normals: Float[NDArray, "N 3"]) -> Float[NDArray, " N"]:
         return polygon_illuminance(points, normals, self.vertices, self.luminance)
@@ -401,6 +419,9 @@ class PolyhedronLight(Light):
 
     def bounds(self) -> Float[NDArray, "2 3"]:
         return self.polyhedron.bounds
+
+    def corners(self) -> Float[NDArray, "m 3"]:
+        return self.polyhedron.vertices
 
     def illuminance(self, points: Float[NDArray, "N 3"], normals: Float[NDArray, "N 3"]) -> Float[NDArray, " N"]:
         return polyhedron_illuminance(points, normals, self.polyhedron, self.luminance)

@@ -12,13 +12,16 @@ from typing import IO
 
 import numpy as np
 
+from .budget import Job, estimate_job
 from .mesh import Mesh
+from .placement import far_from_origin, point_warnings
 from .pipeline import Result
 from .scene import Scene
+from .sensors import scene_targets, targets_on_faces
 from .stats import plain
 from .uncertainty import FitResult
 
-__all__ = ["describe_scene", "describe_mesh", "solve_summary", "write_solve_csv", "write_solve_json", "fit_summary", "write_fit_json", "CSV_HEADER"]
+__all__ = ["scene_warnings", "scene_job", "describe_scene", "describe_mesh", "solve_summary", "write_solve_csv", "write_solve_json", "fit_summary", "write_fit_json", "CSV_HEADER"]
 
 CSV_HEADER = ["name", "x", "y", "z", "nx", "ny", "nz", "direct", "indirect", "total"]
 
@@ -48,6 +51,36 @@ def describe_scene(scene: Scene, mesh: Mesh, *, seconds: float) -> str:
     dense = 8 * n * n
     lines.append(f"memory: visibility bits {_bytes(vis)}; dense form factors {_bytes(dense)} (float64), else tiled")
     return "\n".join(lines)
+
+
+def scene_warnings(scene: Scene) -> list[str]:
+    """What every command warns about before its work: points it cannot measure as given, and
+    coordinates too far from the origin for their digits (`placement`)."""
+    targets = scene_targets(scene)
+    labels = [f"sensor[{k}] '{s.name}'" for k, s in enumerate(scene.sensors)] + list(targets.names[targets.n_sensors:])
+    groups = [(f"grid[{k}] '{name}'", rows) for k, (name, rows) in enumerate(targets.grid_slices)]
+    out = point_warnings(targets.names, labels, targets.points, targets.normals,
+                         None if scene.room is None else scene.room.polyhedron,
+                         [(s.name, s.polyhedron) for s in scene.solids], scene.length_scale, groups)
+    corners = [s.polyhedron.vertices for s in scene.surfaces] + [light.corners() for light in scene.lights] + [targets.points]
+    far = far_from_origin(np.concatenate(corners), scene.length_scale)
+    return out + ([far] if far else [])
+
+
+def scene_job(scene: Scene, mesh: Mesh | None, command: str, *, pixels: int = 0, samples: int = 0) -> Job:
+    """The `budget.Job` of `command` on `scene` meshed as `mesh` (None: no mesh, as for ``export``).
+
+    Sensors always gather from every mesh point; grid points gather where they
+    lie on no meshed face (those near another surface gather too: the count is
+    a lower bound there, the memory constants an upper one).
+    """
+    targets = scene_targets(scene)
+    if mesh is None:
+        return estimate_job(command, points=0, targets=len(targets.points), gathering=0, lights=len(scene.lights))
+    face, _, _ = targets_on_faces(scene, mesh, targets)
+    gathering = targets.n_sensors + int(np.count_nonzero(face[targets.n_sensors:] < 0))
+    return estimate_job(command, points=mesh.n, targets=len(targets.points), gathering=gathering, lights=len(scene.lights),
+                        pixels=pixels, samples=samples)
 
 
 def describe_mesh(scene, mesh, *, seconds: float) -> list[str]:

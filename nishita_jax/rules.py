@@ -39,11 +39,14 @@ __all__ = [
     "at",
     "kind",
     "is_number",
+    "shown",
+    "as_float",
     "number",
     "integer",
     "string",
     "boolean",
     "finite",
+    "MAX_COORDINATE",
     "nonzero",
     "known_material",
     "reflectance",
@@ -55,7 +58,6 @@ __all__ = [
     "FieldChecks",
     "named_by",
     "non_negative",
-    "not_negative",
     "point",
     "direction",
     "tube_end",
@@ -89,12 +91,26 @@ def is_number(value: object) -> bool:
     return isinstance(value, np.ndarray) and value.shape == () and np.issubdtype(value.dtype, np.number)
 
 
+def shown(value: object) -> str:
+    """A value for a message: an integer of hundreds of digits shortened to its first ones and its length."""
+    text = str(value)
+    return text if len(text) <= 20 else f"{text[:12]}... ({len(text)} digits)"
+
+
+def as_float(value: object, err: Err) -> float:
+    """A number as a float; an integer beyond float range (TOML's 10^400) is refused, not overflowed."""
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except OverflowError:
+        raise err(f"{shown(value)} is beyond the range of a float (about 1.8e308)") from None
+
+
 def number(value: object, err: Err, *, lo: float | None = None, hi: float | None = None,
            lo_open: bool = False, hi_open: bool = False) -> float:
     """A finite number within [lo, hi] (open at an end where asked), as a float."""
     if not is_number(value):
         raise err(f"must be a number, not {kind(value)}")
-    x = float(value)  # type: ignore[arg-type]
+    x = as_float(value, err)
     if not np.isfinite(x):
         raise err(f"must be finite (got {x})")
     if lo is not None and (x < lo or (lo_open and x == lo)):
@@ -110,9 +126,9 @@ def integer(value: object, err: Err, *, lo: int | None = None, hi: int | None = 
         raise err(f"must be an integer, not {kind(value)}")
     n = int(value)
     if lo is not None and n < lo:
-        raise err(f"must be at least {lo} (got {n})")
+        raise err(f"must be at least {lo} (got {shown(n)})")
     if hi is not None and n > hi:
-        raise err(f"must be at most {hi} (got {n})")
+        raise err(f"must be at most {hi} (got {shown(n)})")
     return n
 
 
@@ -128,13 +144,22 @@ def boolean(value: object, err: Err) -> bool:
     return bool(value)
 
 
+#: the farthest a coordinate may lie from the origin (m): beyond, squares of
+#: distances and areas lose range, and a scene there keeps no digits of its size
+MAX_COORDINATE = 1e12
+
+
 def finite(array: object, err: Err) -> Float[NDArray, "..."]:
-    """The array as float64, every coordinate finite (the message names the first that is not)."""
+    """The array as float64, every coordinate finite and within `MAX_COORDINATE` (the message names the first that is not)."""
     a = np.asarray(array, dtype=np.float64)
     ok = np.isfinite(a)
     if not ok.all():
         where = tuple(np.argwhere(~ok)[0])
         raise err(f"coordinate {where[-1] if where else 0} is not finite ({a[where]})")
+    far = np.abs(a) > MAX_COORDINATE
+    if far.any():
+        where = tuple(np.argwhere(far)[0])
+        raise err(f"coordinate {where[-1] if where else 0} is {a[where]:g} m: beyond what can be computed (at most {MAX_COORDINATE:g} m from the origin)")
     return a
 
 
@@ -233,7 +258,7 @@ class LightTable(Protocol):
 def _number(value: object, key: str, err: FieldError) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise err(key, f"must be a number, not {type(value).__name__}")
-    return float(value)
+    return as_float(value, lambda message: err(key, message))
 
 
 def non_negative(value: object, key: str, err: FieldError, earlier: Mapping[str, object]) -> float:
@@ -246,26 +271,17 @@ def non_negative(value: object, key: str, err: FieldError, earlier: Mapping[str,
     return value
 
 
-def not_negative(value: object, key: str, err: FieldError, earlier: Mapping[str, object]) -> float:
-    """A number not below 0: an IES light's scale (a file's non-finite factor passes, as it always has)."""
-    value = _number(value, key, err)
-    if value < 0.0:
-        raise err(key, f"must be at least {0.0:g} (got {value:g})")
-    return value
-
-
 def _array(value: object, key: str, err: FieldError, ndim: int) -> NDArray:
     """Finite float64 numbers as a point (ndim 1) or an array of points (ndim 2)."""
     try:
         out = np.asarray(value, dtype=np.float64)
+    except OverflowError:
+        raise err(key, "a coordinate is beyond the range of a float (about 1.8e308)") from None
     except (TypeError, ValueError):
         out = None
     if out is None or out.ndim != ndim or out.shape[-1] != 3:
         raise err(key, "must be [x, y, z]" if ndim == 1 else "must be an array of [x, y, z] points")
-    bad = np.argwhere(~np.isfinite(out))
-    if len(bad):
-        raise err(key, f"coordinate {bad[0][-1]} is not finite ({out[tuple(bad[0])]})")
-    return out
+    return finite(out, lambda message: err(key, message))
 
 
 def point(value: object, key: str, err: FieldError, earlier: Mapping[str, object]) -> Float[NDArray, " 3"]:

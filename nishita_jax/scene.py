@@ -29,6 +29,7 @@ photometry it needs, and each answers the questions of the `Light` protocol.
 from __future__ import annotations
 
 import dataclasses
+import sys
 from typing import Literal, Mapping, Sequence
 
 import numpy as np
@@ -37,6 +38,7 @@ from . import rules
 from ._polyclip import clip_halfspaces, pad_polygons, polygon_area_batch
 from ._tolerance import TOL
 from ._types import Float, Int, NDArray
+from .placement import check_lights
 from .errors import ArgumentError, SceneError
 from .geometry import ConvexPolyhedron, inside_polygon, polygon_area, polygon_normal
 from .lights import AreaLight, IESPointLight, Light, LinearLight, PointLight, PolyhedronLight
@@ -65,6 +67,8 @@ __all__ = [
     "MAX_GRID_SIDE",
     "MAX_GRID_POINTS",
     "MAX_BOUNCES",
+    "MAX_SAMPLES",
+    "MAX_READING",
 ]
 
 
@@ -149,6 +153,11 @@ def _vector(value: object, where: str) -> Float[NDArray, " 3"]:
     return v
 
 
+#: the largest meter reading believed (lux): full sunlight is about 1.2e5; the
+#: fit squares residuals, and far beyond this they overflow
+MAX_READING = 1e15
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Sensor:
     """A point and the normal of the surface it measures (normalised when built)."""
@@ -161,7 +170,8 @@ class Sensor:
     def __post_init__(self) -> None:
         object.__setattr__(self, "position", np.asarray(self.position, dtype=np.float64))
         object.__setattr__(self, "normal", _unit(self.normal))
-        if rules.is_number(self.measured):
+        if rules.is_number(self.measured) and abs(self.measured) <= sys.float_info.max:  # type: ignore[arg-type]
+            # beyond float range it stays as given, and `check` refuses it by name
             object.__setattr__(self, "measured", float(self.measured))  # type: ignore[arg-type]
 
     def check(self, where: str) -> None:
@@ -169,7 +179,7 @@ class Sensor:
         _vector(self.position, f"{where}.position")
         rules.nonzero(_vector(self.normal, f"{where}.normal"), rules.at(f"{where}.normal"))
         if self.measured is not None:
-            rules.number(self.measured, rules.at(f"{where}.measured"), lo=0.0)
+            rules.number(self.measured, rules.at(f"{where}.measured"), lo=0.0, hi=MAX_READING)
 
 
 #: the largest nu or nv of a grid, and the most points one grid may hold.
@@ -223,6 +233,10 @@ class Grid:
     def indices(self) -> Int[NDArray, "n 2"]:
         jj, ii = np.meshgrid(np.arange(self.nv), np.arange(self.nu), indexing="ij")
         return np.stack([ii.ravel(), jj.ravel()], axis=1)
+
+
+#: the most samples per pixel, for ``[camera] samples`` and ``render --samples``
+MAX_SAMPLES = 1024
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -379,6 +393,8 @@ class Scene:
             object.__setattr__(self, key, tuple(getattr(self, key)))
         self._check()
         scale = self.length_scale
+        check_lights(None if self.room is None else self.room.polyhedron, [(s.name, s.polyhedron) for s in self.solids],
+                     [light.corners() for light in self.lights], scale)
         placed = []
         for k, patch in enumerate(self.patches):
             faces = place_patch(patch.vertices, self.surfaces, scale)

@@ -22,6 +22,7 @@ faces a patch lies on is decided once, by the `Scene` (`scene.place_patch`).
 
 from __future__ import annotations
 
+import io
 import os
 import tomllib
 from typing import Any, Mapping
@@ -31,9 +32,11 @@ import numpy as np
 from . import rules
 from ._tolerance import TOL
 from .errors import GeometryError, SceneError
+from .inputs import check_regular, decode_text, read_bytes
 from .geometry import BOX_FACE_KEYS, ConvexPolyhedron, box_polyhedron, hull_polyhedron
 from .lights import Light, read_light
 from .scene import (
+    MAX_SAMPLES,
     Camera,
     FitSettings,
     Grid,
@@ -54,17 +57,8 @@ _TOP_KEYS = {"name", "materials", "mesh", "solve", "room", "solid", "patch", "li
 def load_scene(path: str | os.PathLike) -> Scene:
     """Read and validate a scene file; relative paths inside are relative to it."""
     path = os.fspath(path)
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read()
-    except FileNotFoundError:
-        raise SceneError(f"{path}: no such scene file") from None
-    except OSError as exc:
-        raise SceneError(f"{path}: cannot read: {exc.strerror}") from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise SceneError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    raw = read_bytes(path, SceneError, "scene file")
+    text = decode_text(raw, path, SceneError)
     return loads_scene(text, base_dir=os.path.dirname(os.path.abspath(path)), source=path)
 
 
@@ -73,7 +67,28 @@ def loads_scene(text: str, *, base_dir: str = ".", source: str = "<scene>") -> S
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"{source}: invalid TOML: {exc}") from None
+    except RecursionError:
+        raise SceneError(f"{source}: arrays or tables nested deeper than {MAX_NESTING} levels") from None
+    _check_nesting(data, source)
     return scene_from_dict(data, base_dir=base_dir, source=source)
+
+
+#: the deepest nesting of arrays and tables a scene may have; the contract's
+#: deepest is 3 (``[[light]] vertices = [[x, y, z], ...]``)
+MAX_NESTING = 16
+
+
+def _check_nesting(data: object, source: str) -> None:
+    """Refuse arrays and tables nested deeper than `MAX_NESTING` (no recursion: the depth is the input's)."""
+    stack: list[tuple[object, int, str]] = [(data, 0, "")]
+    while stack:
+        value, depth, where = stack.pop()
+        if depth > MAX_NESTING:
+            raise SceneError(f"{where or source}: arrays or tables nested deeper than {MAX_NESTING} levels")
+        if isinstance(value, Mapping):
+            stack.extend((v, depth + 1, f"{where}.{k}" if where else str(k)) for k, v in value.items())
+        elif isinstance(value, list):
+            stack.extend((v, depth + 1, f"{where}[{i}]") for i, v in enumerate(value))
 
 
 # ----------------------------------------------------------------------------- readers
@@ -158,7 +173,7 @@ def _points(value: Any, err, *, single: bool) -> np.ndarray:
         for c, x in enumerate(row):
             if isinstance(x, bool) or not isinstance(x, (int, float)):
                 raise err(f"coordinate {c} must be a number, not {rules.kind(x)}")
-            out[k, c] = float(x)
+            out[k, c] = rules.as_float(x, lambda m, c=c: err(f"coordinate {c}: {m}"))
     out = rules.finite(out, err)
     return out[0] if single else out
 
@@ -277,22 +292,33 @@ def _read_polyhedron(t: _Table, base_dir: str, *, allow_mesh: bool) -> tuple[Con
         raise t.err(shape, f"degenerate solid: {exc}") from None
 
 
+#: the mesh formats a solid's ``mesh`` may have (trimesh reads them)
+MESH_FORMATS = ("obj", "ply", "stl", "off", "glb", "gltf")
+
+
 def _read_mesh_file(t: _Table, base_dir: str) -> ConvexPolyhedron:
     import trimesh
 
     rel = t.string("mesh")
     path = _input_path(base_dir, rel)
-    if not os.path.isfile(path):
-        raise t.err("mesh", f"no such file: {path}")
+    fmt = os.path.splitext(rel)[1].lower().lstrip(".")
+    if fmt not in MESH_FORMATS:
+        raise t.err("mesh", f"{rel}: unknown mesh format '.{fmt}' (expected .{', .'.join(MESH_FORMATS)})")
+    raw = read_bytes(path, lambda m: t.err("mesh", m))
+    if fmt in ("obj", "off"):
+        decode_text(raw, rel, lambda m: t.err("mesh", m))  # a binary or UTF-16 file named .obj: say so
     try:
-        loaded = trimesh.load(path, force="mesh")
+        # unprocessed first: processing drops a NaN vertex in silence
+        read = trimesh.load(io.BytesIO(raw), file_type=fmt, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for unreadable files
-        raise t.err("mesh", f"cannot read {rel}: {exc}") from None
-    if not hasattr(loaded, "vertices") or len(loaded.vertices) < 4:
+        raise t.err("mesh", f"cannot read {rel} as a .{fmt} mesh: {exc}") from None
+    if not hasattr(read, "vertices") or len(read.vertices) < 4:
         raise t.err("mesh", f"{rel} holds no solid")
+    vertices = rules.finite(np.asarray(read.vertices, dtype=np.float64), lambda m: t.err("mesh", f"{rel}: a vertex's {m}"))
+    loaded = trimesh.Trimesh(vertices=vertices, faces=read.faces)
     if not t.boolean("hull", False) and not loaded.is_convex:
         raise t.err("mesh", f"{rel} is not convex (set hull = true to use its convex hull)")
-    return hull_polyhedron(np.asarray(loaded.vertices, dtype=np.float64))
+    return hull_polyhedron(vertices)
 
 
 def _read_surface(t: _Table, name: str, materials: Mapping[str, float], base_dir: str, *, is_room: bool = False) -> Surface:
@@ -348,8 +374,7 @@ class _LightTable(_Table):
     def file(self, key: str) -> tuple[str, str]:
         rel = self.string(key)
         path = _input_path(self.base_dir, rel)
-        if not os.path.isfile(path):
-            raise self.err(key, f"no such file: {path}")
+        check_regular(path, lambda m: self.err(key, m))
         return rel, path
 
 
@@ -387,7 +412,7 @@ def _read_camera(t: _Table) -> Camera:
         fov=t.number("fov", 60.0, lo=0.0, hi=180.0, lo_open=True, hi_open=True),
         width=t.integer("width", 640, lo=1, hi=16384),
         height=t.integer("height", 480, lo=1, hi=16384),
-        samples=t.integer("samples", 4, lo=1, hi=1024),
+        samples=t.integer("samples", 4, lo=1, hi=MAX_SAMPLES),
     )
 
 

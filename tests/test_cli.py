@@ -366,7 +366,9 @@ def test_an_export_that_fails_leaves_nothing(inputs, tmp_path, capsys):
     text[k] = "nan" + text[k][text[k].index(" "):]
     ies.write_text("\n".join(text) + "\n")
     out = tmp_path / "rad"
-    assert main(["export", str(scene), "--radiance", str(out), "--mitsuba", str(tmp_path / "m.xml")]) == 1
-    capsys.readouterr()
+    # refused when read (issue 18: a NaN ballast factor names the light and the file), before anything is written
+    assert main(["export", str(scene), "--radiance", str(out), "--mitsuba", str(tmp_path / "m.xml")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("nishita-jax: error: light[1].ies: lamp.ies: ") and "ballast factor" in err and err.count("\n") == 1
     assert not out.exists() and not (tmp_path / "m.xml").exists() and not (tmp_path / "m_meshes").exists()
     assert _no_temporaries(tmp_path)
