@@ -265,9 +265,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if getattr(args, "samples", None) is not None and not 1 <= args.samples <= MAX_SAMPLES:
         parser.error(f"--samples must be in 1-{MAX_SAMPLES} (as [camera] samples)")
-    show_progress(True)
     if args.command != "check":
         _enable_compilation_cache()
+    show_progress(True)  # for this command only: a caller in Python stays silent after it
     try:
         return int(args.func(args) or 0)
     except InputError as exc:
@@ -283,6 +283,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"nishita-jax: internal error: this is a bug in nishita-jax {__version__}; please report it with the traceback above",
               file=sys.stderr)
         return 1
+    finally:
+        show_progress(False)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -3,8 +3,7 @@
 Every source is a small frozen dataclass deriving from `Light` and answers the
 same questions:
 
-* `Light.flux` (lm), `Light.bounds` ((2, 3) box) and `Light.corners` (the
-  points whose convex hull is the source: what `placement` checks);
+* `Light.flux` (lm), `Light.bounds` ((2, 3) box), `Light.corners` (hull: `placement`);
 * `Light.illuminance`: the unshadowed exact illuminance at points, by the
   closed form of its kind (`nishita_jax.direct`);
 * `Light.shadowed`: its shadow test, given those values, the occluders, the
@@ -36,6 +35,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import itertools
 import time
 from typing import Callable, ClassVar, Mapping, Sequence
 
@@ -45,6 +45,7 @@ from . import rules as rule
 from .rules import FieldChecks, LightTable, Rule
 from ._tolerance import TOL
 from ._types import Bool, Float, Int, NDArray
+from .budget import Progress
 from .direct import point_illuminance, polygon_illuminance, polyhedron_illuminance, segment_illuminance
 from .errors import ArgumentError, IESError
 from .geometry import ConvexPolyhedron, inside_polygon, polygon_area, polygon_normal, ray_polyhedron_hits
@@ -112,8 +113,7 @@ class Light(abc.ABC):
 
     def corners(self) -> Float[NDArray, "m 3"]:
         """(m, 3): points whose convex hull holds the source; this default: the corners of `bounds`."""
-        lo, hi = self.bounds()
-        return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        return np.array(list(itertools.product(*self.bounds().T)))
 
     @abc.abstractmethod
     def illuminance(self, points: Float[NDArray, "N 3"], normals: Float[NDArray, "N 3"]) -> Float[NDArray, " N"]:
@@ -497,10 +497,8 @@ class DirectResult:
     @property
     def stats(self) -> dict:
         """Plain numbers for reports: per light and summed."""
-        lights = [
-            {"lit": int(a), "umbra": int(b), "penumbra": int(c), "skipped": int(d), "seconds": float(s)}
-            for a, b, c, d, s in zip(self.lit, self.umbra, self.penumbra, self.skipped, self.seconds)
-        ]
+        lights = [{"lit": int(a), "umbra": int(b), "penumbra": int(c), "skipped": int(d), "seconds": float(s)}
+                  for a, b, c, d, s in zip(self.lit, self.umbra, self.penumbra, self.skipped, self.seconds)]
         settled = int(self.lit.sum() + self.umbra.sum() + self.skipped.sum())
         work = settled + int(self.penumbra.sum())
         return {
@@ -515,9 +513,8 @@ class DirectResult:
         }
 
 
-def _receivers(
-    points: NDArray, normals: NDArray, occluders: Sequence[ConvexPolyhedron], owner: NDArray | None, length_scale: float
-) -> tuple[NDArray, NDArray, tuple[ConvexPolyhedron, ...], NDArray]:
+def _receivers(points: NDArray, normals: NDArray, occluders: Sequence[ConvexPolyhedron], owner: NDArray | None,
+               length_scale: float) -> tuple[NDArray, NDArray, tuple[ConvexPolyhedron, ...], NDArray]:
     """The arguments of `direct_illuminance`, checked: (points, unit normals, occluders, owner)."""
     points = np.asarray(points, dtype=np.float64)
     normals = np.asarray(normals, dtype=np.float64)
@@ -575,6 +572,7 @@ def direct_illuminance(
     counts = np.zeros((4, len(lights)), dtype=np.int64)
     seconds = np.zeros(len(lights))
     clipped = np.zeros(n, dtype=bool)
+    progress = Progress(f"direct light at {n} points", len(lights))
     for li, light in enumerate(lights):
         clock = time.perf_counter()
         if not isinstance(light, Light):
@@ -588,6 +586,8 @@ def direct_illuminance(
         clipped |= result.exact
         counts[:, li] = [result.lit.sum(), result.umbra.sum(), result.exact.sum(), n - (free > 0.0).sum()]
         seconds[li] = time.perf_counter() - clock
+        progress.update(li + 1)
+    progress.close()
     return DirectResult(
         per_light=per_light,
         total=per_light.sum(axis=0),
