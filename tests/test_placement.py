@@ -97,3 +97,65 @@ def test_a_scene_far_from_the_origin_is_warned_about(tmp_path, capsys):
     assert base is not None
     found = _warnings(capsys, tmp_path, shifted)
     assert len(found) == 1 and "move the scene near the origin" in found[0]
+
+
+def _tube_quadrature(p, n, a, b, intensity, planes, m=200_000):
+    """Independent midpoint quadrature of a Lambertian tube (dI = I sin(psi) dl) at p, blocked by the convex solid of `planes`.
+
+    A sample x is hidden when the open segment p -> x meets the solid's interior (slab clipping; p on a face counts as on it).
+    """
+    t = (np.arange(m) + 0.5) / m
+    x = a + t[:, None] * (b - a)
+    d = x - p
+    r = np.linalg.norm(d, axis=1)
+    axis = (b - a) / np.linalg.norm(b - a)
+    sin_psi = np.linalg.norm(np.cross(d / r[:, None], axis), axis=1)
+    cos = np.maximum(d @ n / r, 0.0)
+    fp = planes[:, :3] @ p + planes[:, 3]
+    fp = np.where(np.abs(fp) < 1e-9 * np.abs(planes[:, 3]).max(), 0.0, fp)
+    slope = x @ planes[:, :3].T + planes[:, 3] - fp
+    lo, hi = np.zeros(m), np.ones(m)
+    for f in range(len(planes)):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = -fp[f] / slope[:, f]
+        hi = np.where(slope[:, f] > 0, np.minimum(hi, s), hi)
+        lo = np.where(slope[:, f] < 0, np.maximum(lo, s), lo)
+        hi = np.where((slope[:, f] == 0) & (fp[f] >= 0), -1.0, hi)
+    seen = ~(hi > lo)
+    return intensity * np.sum(seen * sin_psi * cos / r**2) * np.linalg.norm(b - a) / m
+
+
+@pytest.mark.parametrize("unit", [1e-3, 1.0, 1e3])
+def test_a_sensor_on_a_hull_face_with_a_tilted_normal_reads_the_tube_in_front(unit):
+    """Issue 18: a sensor on a face of a hull solid, its normal tilted from the face's (dot 0.72), a tube in
+    front (here crossing the face's plane, so that the solid hides part of it): the direct light against an
+    independent quadrature, at every scale, through `direct_illuminance` and through the whole solve."""
+    from nishita_jax.geometry import hull_polyhedron
+    from nishita_jax.lights import direct_illuminance
+    from nishita_jax.pipeline import solve_scene
+
+    c, s = np.cos(0.4), np.sin(0.4)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    corners = np.array([[x, y, z] for x in (1.0, 2.0) for y in (1.0, 2.0) for z in (0.0, 1.0)]) - 1.5
+    vertices = (corners @ rot.T + [2.0, 2.0, 1.0]) * unit
+    solid = hull_polyhedron(vertices)
+    k = int(np.argmax(solid.planes[:, :3] @ rot[:, 0]))  # the face whose normal is the rotated +x
+    nf = solid.planes[k, :3]
+    p = solid.face_polygon(k).mean(axis=0) + 0.1 * unit * np.array([0.0, 0.0, 1.0])
+    side = np.cross(nf, [0.0, 0.0, 1.0])
+    n = 0.72 * nf + np.sqrt(1 - 0.72**2) * np.array([0.0, 0.0, 1.0])
+    a = p + (0.3 * nf - 0.2 * side + 0.3 * np.array([0, 0, 1.0])) * unit
+    b = p + (-0.4 * nf + 0.1 * side + 0.9 * np.array([0, 0, 1.0])) * unit  # behind the face's plane, above the solid
+    intensity = 1000.0 * unit
+    ref = _tube_quadrature(p, n, a, b, intensity, solid.planes)
+    free = _tube_quadrature(p, n, a, b, intensity, np.array([[0.0, 0.0, 1.0, 1e9]]))  # a solid far below: hides nothing
+    assert 0.05 * free < ref < 0.95 * free  # the solid hides part of the tube: the case is not trivial
+    got = direct_illuminance(p[None], n[None], [LinearLight(a, b, intensity)], [solid], length_scale=5.0 * unit).total[0]
+    assert got == pytest.approx(ref, rel=2e-5)
+    d = {"materials": {"wall": 0.0, "box": 0.0}, "room": {"min": [0.0, 0.0, 0.0], "max": [4 * unit, 4 * unit, 3 * unit], "material": "wall"},
+         "solid": [{"name": "cabinet", "vertices": vertices.tolist(), "material": "box"}],
+         "light": [{"type": "linear", "start": a.tolist(), "end": b.tolist(), "intensity": intensity}],
+         "sensor": [{"name": "on the face", "position": p.tolist(), "normal": n.tolist()}], "mesh": {"width": unit}}
+    from nishita_jax.scenefile import scene_from_dict
+
+    assert solve_scene(scene_from_dict(d)).sensor_direct[0] == pytest.approx(ref, rel=2e-5)
