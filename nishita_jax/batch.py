@@ -93,6 +93,15 @@ class BatchResult:
         raise ArgumentError(f"no grid named {name!r} (grids: {', '.join(g for g, _ in targets.grid_slices) or 'none'})")
 
 
+def _vector(prepared: Prepared, r: Mapping, b: int) -> Float[NDArray, " M"]:
+    try:
+        return prepared.reflectance_vector(dict(r))
+    except (OverflowError, TypeError, ValueError) as exc:
+        if isinstance(exc, ArgumentError):
+            raise
+        raise ArgumentError(f"reflectances[{b}]: every value must be a number within float range ({exc})") from None
+
+
 def reflectance_matrix(prepared: Prepared, reflectances: Reflectances) -> Float[NDArray, "B M"]:
     """(B, M) reflectances from a (B, M) array or a list of dicts material -> value
     (materials a dict leaves out keep the scene's value)."""
@@ -104,9 +113,12 @@ def reflectance_matrix(prepared: Prepared, reflectances: Reflectances) -> Float[
             unknown = sorted(set(r) - set(names))
             if unknown:
                 raise ArgumentError(f"reflectances[{b}]: unknown material {', '.join(map(repr, unknown))} (known: {', '.join(names)})")
-        rho = np.stack([prepared.reflectance_vector(dict(r)) for r in reflectances])
+        rho = np.stack([_vector(prepared, r, b) for b, r in enumerate(reflectances)])
     else:
-        rho = np.asarray(reflectances, dtype=np.float64)
+        try:
+            rho = np.asarray(reflectances, dtype=np.float64)
+        except (OverflowError, TypeError, ValueError):
+            raise ArgumentError("reflectances: not an array of numbers within float range") from None
         if rho.ndim != 2 or rho.shape[1] != len(names):
             raise ArgumentError(f"reflectances must be (B, {len(names)}) for materials {', '.join(names)}; got shape {rho.shape}")
     if rho.shape[0] == 0:
@@ -122,7 +134,10 @@ def _light_matrix(light_scales: Float[NDArray, "B L"] | Float[NDArray, " L"] | N
                   ) -> Float[NDArray, "B L"]:
     if light_scales is None:
         return np.ones((batch, n_lights))
-    s = np.asarray(light_scales, dtype=np.float64)
+    try:
+        s = np.asarray(light_scales, dtype=np.float64)
+    except (OverflowError, TypeError, ValueError):
+        raise ArgumentError("light_scales: not an array of numbers within float range") from None
     if s.ndim == 1 and s.shape == (n_lights,):
         s = np.broadcast_to(s, (batch, n_lights)).copy()
     if s.shape != (batch, n_lights):

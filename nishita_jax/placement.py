@@ -34,10 +34,13 @@ from .geometry import ConvexPolyhedron, inside_polygon
 
 __all__ = ["check_lights", "point_warnings", "far_from_origin", "FAR_DIGITS"]
 
-#: warn when the coordinates' rounding (float64 eps times the largest
-#: coordinate) exceeds this fraction of the scene's size: 1e-16 * 1e5, where
-#: points on faces and shadow boundaries start to move by their tolerances
-FAR_DIGITS = 11
+#: warn when fewer than this many digits of the scene's size survive in its
+#: coordinates (16 less log10 of the farthest coordinate over the size).
+#: Measured on a 3 m room moved along x: results agree with the room at the
+#: origin to 1e-13 at 1e6 m and 1e-11 at 1e8 m (ratio 3e7), but only to 7e-4
+#: (one point) at 1e9 m, and issue 18 found a point on a face line 22 % off
+#: there: the warning starts at a ratio of 1e7
+FAR_DIGITS = 9
 
 
 def _depth_inside(points: Float[NDArray, "m 3"], planes: Float[NDArray, "F 4"]) -> float:

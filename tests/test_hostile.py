@@ -243,3 +243,18 @@ def test_render_samples_beyond_the_scene_limit_are_a_usage_error(tmp_path, capsy
     assert info.value.code == 2
     assert "--samples must be in 1-1024" in capsys.readouterr().err
     assert not (tmp_path / "o.png").exists()
+
+
+@pytest.mark.parametrize("reflectances, light_scales", [
+    ([{"wall": 10**400}], None), ([{"wall": "bright"}], None), ([{"wall": math.nan}], None), ([[10**400, 0.1, 0.1]], None),
+    ([{"wall": 0.5}], [10**400]), ([{"wall": 0.5}], [-1.0]),
+])
+def test_batch_refuses_what_a_caller_can_pass_by_name(reflectances, light_scales):
+    """Regression: solve_batch with a reflectance of 10^400 raised a bare OverflowError."""
+    import nishita_jax as nj
+    from nishita_jax.errors import ArgumentError
+    from nishita_jax.examples import load_example
+
+    prepared = nj.prepare(load_example("empty-room"), width=1.0)
+    with pytest.raises(ArgumentError, match="reflectances|light_scales"):
+        nj.solve_batch(prepared, reflectances, light_scales=light_scales)

@@ -87,7 +87,7 @@ def test_a_grid_is_warned_about_once_with_its_count_and_first_point(tmp_path, ca
 
 def test_a_scene_far_from_the_origin_is_warned_about(tmp_path, capsys):
     """The whole scene translated by 1e9 m: one point on a face line was 22 % off; say so before computing."""
-    assert far_from_origin(np.array([[1e5, 0, 0]]), 5.0) is None
+    assert far_from_origin(np.array([[1e5, 0, 0]]), 5.0) is None and far_from_origin(np.array([[4.9e7, 0, 0]]), 5.0) is None
     text = far_from_origin(np.array([[1e9, 0, 0], [1e9 + 5, 2, 2]]), 5.0)
     assert text is not None and "1e+09 m from the origin" in text and "about 8 significant digits" in text
     base = loads_scene(scene(extra=""))
