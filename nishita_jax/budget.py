@@ -12,7 +12,9 @@ so no run is killed for memory half way, and `Job.describe` is what
 
 The constants are measured upper bounds of this package's own arrays (bytes
 per pair, per ray, ...), not a model of the machine: an estimate is within a
-factor of about 2 of the peak, and on the safe side.
+factor of about 2 of the peak, and on the safe side (measured: the empty
+room and the computer room, 4 508 and 4 185 points, peak at 512 and 476 MiB
+resident against estimates of 872 and 815 MiB).
 
 `Progress` prints one line on stderr for a stage that runs longer than a
 couple of seconds, with its rate and the time left; the command line turns
@@ -63,6 +65,9 @@ _BASE_BYTES = 400 * 2**20
 _PAIRS_PER_S = 2e7       # visibility and form factors
 _LIGHT_POINTS_PER_S = 2e5  # shadowed direct light, worst kind
 _RAYS_PER_S = 2e5
+#: starting JAX and compiling the kernels of a new size (measured: 5-10 s of
+#: a cold 4 000-point solve on this 2-core machine)
+_START_S = 5.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,7 +107,8 @@ class Job:
 
     @property
     def seconds(self) -> float:
-        return (self.pairs + self.gathering * self.points) / _PAIRS_PER_S + self.light_points / _LIGHT_POINTS_PER_S + self.rays / _RAYS_PER_S
+        return (_START_S + (self.pairs + self.gathering * self.points) / _PAIRS_PER_S + self.light_points / _LIGHT_POINTS_PER_S
+                + self.rays / _RAYS_PER_S)
 
     def describe(self) -> str:
         """One line: the counts, the memory and the time."""

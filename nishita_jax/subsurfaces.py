@@ -326,7 +326,7 @@ def plan_faces(scene: Scene, width: float) -> tuple[list[FacePlan], list[tuple[i
     total_nodes = sum(p.n_nodes for p in plans)
     if total_nodes > MAX_NODES:
         raise SceneError(
-            f"mesh.width: {width:g} m would give {total_nodes:.3g} mesh nodes (at most {MAX_NODES}); choose a larger width"
+            f"mesh.width: {width:g} m would give {float(min(total_nodes, 10**300)):.3g} mesh nodes (at most {MAX_NODES}); choose a larger width"
         )
     return plans, dark
 

@@ -258,3 +258,11 @@ def test_batch_refuses_what_a_caller_can_pass_by_name(reflectances, light_scales
     prepared = nj.prepare(load_example("empty-room"), width=1.0)
     with pytest.raises(ArgumentError, match="reflectances|light_scales"):
         nj.solve_batch(prepared, reflectances, light_scales=light_scales)
+
+
+@pytest.mark.parametrize("width, count", [("0.0012", "2.86e+07"), ("1e-300", "1e+300")])
+def test_a_mesh_width_beyond_the_node_cap_says_how_many_nodes_in_a_few_digits(tmp_path, capsys, width, count):
+    """Regression: a width of 1e-300 printed a 300-digit node count, then overflowed formatting it."""
+    path = tmp_path / "s.toml"
+    path.write_text(scene(width=width))
+    refused(capsys, ["check", str(path)], "mesh.width", f"would give {count} mesh nodes")

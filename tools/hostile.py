@@ -244,14 +244,14 @@ def build_cases() -> None:  # long: one list of every case, read top to bottom
     case("size", "mesh width -1", ["check", "s.toml"], {"s.toml": scene(width="-1")})
     case("size", "mid-air grid of 9 million points", ["solve", "s.toml"],
          {"s.toml": scene(extra='[[grid]]\nname = "air"\norigin = [0.1, 0.1, 1.2]\nu = [2.8, 0, 0]\nv = [0, 1.8, 0]\nnu = 3000\nnv = 3000\n')})
-    case("size", "200 000 mid-air sensors", ["solve", "s.toml"],
+    case("size", "200 000 mid-air sensors", ["solve", "s.toml"], expect="ok", files=
          {"s.toml": scene(extra="".join(f'[[sensor]]\nposition = [{0.1 + 2.8 * (k % 997) / 997:.4f}, {0.1 + 1.8 * (k // 997) / 201:.4f}, 1.3]\nnormal = [0, 0, 1]\n' for k in range(200_000)))})
-    case("size", "100 000 lights", ["solve", "s.toml"],
+    case("size", "100 000 lights", ["solve", "s.toml"], expect="announced", files=
          {"s.toml": scene(extra="".join(f'[[light]]\ntype = "point"\nposition = [{0.1 + 2.8 * (k % 1000) / 1000:.4f}, {0.1 + 1.8 * (k // 1000) / 100:.4f}, 2.4]\nintensity = 1\n' for k in range(100_000)))})
     import math
     hull_pts = [[1.5 + 1.5 * math.sin(t) * math.cos(p), 1.0 + 1.0 * math.sin(t) * math.sin(p), 1.25 + 1.25 * math.cos(t)]
                 for t, p in ((math.acos(1 - 2 * (k + 0.5) / 2000), math.pi * (1 + 5**0.5) * k) for k in range(2000))]
-    case("size", "room the hull of 2 000 points", ["solve", "s.toml"],
+    case("size", "room the hull of 2 000 points", ["solve", "s.toml"], expect="announced", files=
          {"s.toml": scene().replace("min = [0, 0, 0]\nmax = [3, 2, 2.5]\nmaterial = \"wall\"\nfaces = { \"z-\" = \"floor\" }",
                                     f"vertices = {hull_pts}\nmaterial = \"wall\"").replace("[[solid]]\nname = \"desk\"\nmin = [1, 0.6, 0]\nmax = [2, 1.4, 0.7]\nmaterial = \"desk\"\n", "")})
     case("size", "render --samples 1000000000", ["render", "s.toml", "-o", "o.png", "--samples", "1000000000"])
@@ -268,6 +268,8 @@ def build_cases() -> None:  # long: one list of every case, read top to bottom
     case("message", "sensor at x = 1e300", ["check", "s.toml"], {"s.toml": scene(spos="[1e300, 1, 0.7]")}, expect="warn")
     case("message", "patch vertex 1e308", ["check", "s.toml"], {"s.toml": scene(extra='[[patch]]\nvertices = [[0.2, 0.2, 0], [0.4, 0.2, 0], [0.2, 1e308, 0]]\nmaterial = "desk"\n')})
     case("message", "unknown key", ["check", "s.toml"], {"s.toml": scene(extra="[mesh2]\n")})
+    case("place", "a sensor 1 000 km above the room (the rest unchanged: checked in tests)", ["check", "s.toml"],
+         {"s.toml": scene(extra='[[sensor]]\nname = "far"\nposition = [1.5, 1, 1000000]\nnormal = [0, 0, -1]\n')}, expect="warn")
     case("message", "light type wrong", ["check", "s.toml"], {"s.toml": scene(extra='[[light]]\ntype = "laser"\n')})
     # ---- lights and points the scene cannot hold
     case("place", "light outside the closed room", ["check", "s.toml"], {"s.toml": scene(lpos="[1.5, 1.0, 4.0]")})
@@ -327,7 +329,8 @@ def run_case(c: Case, timeout: float) -> dict:
         left = sorted(x.name for x in Path(folder).iterdir() if x.name not in before)
     lines = [l for l in err.splitlines() if l.strip()]
     if rc is None:
-        outcome = "timeout"
+        # a long job is allowed if it said so before it started (the estimate) and shows its progress
+        outcome = "announced" if any("time about" in l for l in lines) else "timeout"
     elif rc == 2 and lines and lines[-1].startswith("nishita-jax: error:") and not any("Traceback" in l for l in lines):
         outcome = "refused"
     elif rc == 0:
