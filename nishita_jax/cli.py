@@ -35,13 +35,14 @@ from .pipeline import render_scene, solve_scene
 from .precision import enable_float64
 from .report import scene_job, scene_warnings, describe_scene, fit_summary, solve_summary, write_fit_json, write_solve_csv, write_solve_json
 from .scene import MAX_SAMPLES, Scene
+from .sensors import Targets, scene_targets
 from .scenefile import load_scene
 
 __all__ = ["main"]
 
 
-def _load(args: argparse.Namespace) -> Scene:
-    """The scene of the command line, and its warnings printed on stderr."""
+def _load(args: argparse.Namespace) -> tuple[Scene, Targets]:
+    """The scene of the command line and its targets, with its warnings printed on stderr."""
     if args.example is not None:
         if args.scene is not None:
             raise UsageError("give either a scene file or --example NAME, not both")
@@ -50,17 +51,26 @@ def _load(args: argparse.Namespace) -> Scene:
         raise UsageError("a scene file (or --example NAME) is required")
     else:
         scene = load_scene(args.scene)
-    for warning in scene_warnings(scene):
+    if args.command in ("check", "solve", "fit"):
+        # from the counts, before building millions of targets: a 9-million-point grid refused in seconds
+        check_budget(scene_job(scene, None, build_mesh(scene), "solve" if args.command == "check" else args.command), _max_memory(args))
+    targets = scene_targets(scene)
+    for warning in scene_warnings(scene, targets):
         print(f"nishita-jax: warning: {warning}", file=sys.stderr)
-    return scene
+    return scene, targets
 
 
-def _budget(args: argparse.Namespace, scene: Scene, command: str, *, pixels: int = 0, samples: int = 0, mesh: bool = True) -> None:
+def _budget(args: argparse.Namespace, scene: Scene, targets: Targets, command: str, *, pixels: int = 0, samples: int = 0,
+            mesh: bool = True) -> None:
     """Refuse, before any work, a job that does not fit in memory (`budget`); announce it when it is long."""
-    job = scene_job(scene, build_mesh(scene) if mesh else None, command, pixels=pixels, samples=samples)
-    check_budget(job, None if args.max_memory is None else parse_bytes(args.max_memory))
+    job = scene_job(scene, targets, build_mesh(scene) if mesh else None, command, pixels=pixels, samples=samples)
+    check_budget(job, _max_memory(args))
     if job.seconds > 30:
         print(f"nishita-jax: {job.describe()}", file=sys.stderr)
+
+
+def _max_memory(args: argparse.Namespace) -> int | None:
+    return None if args.max_memory is None else parse_bytes(args.max_memory)
 
 
 def _text(write: Callable[[IO[str]], None]) -> Callable[[str], None]:
@@ -76,14 +86,14 @@ def _text(write: Callable[[IO[str]], None]) -> Callable[[str], None]:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    scene = _load(args)
+    scene, targets = _load(args)
     t0 = time.perf_counter()
     mesh = build_mesh(scene)
     seconds = time.perf_counter() - t0
-    jobs = [scene_job(scene, mesh, "solve")]
+    jobs = [scene_job(scene, targets, mesh, "solve")]
     if scene.camera is not None:
-        jobs.append(scene_job(scene, mesh, "render", pixels=scene.camera.width * scene.camera.height, samples=scene.camera.samples))
-    limit = None if args.max_memory is None else parse_bytes(args.max_memory)
+        jobs.append(scene_job(scene, targets, mesh, "render", pixels=scene.camera.width * scene.camera.height, samples=scene.camera.samples))
+    limit = _max_memory(args)
     for job in jobs:
         check_budget(job, limit)  # what check accepts, solve and render can do
     print(describe_scene(scene, mesh, seconds=seconds))
@@ -93,8 +103,8 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_solve(args: argparse.Namespace) -> int:
-    scene = _load(args)
-    _budget(args, scene, "solve")
+    scene, targets = _load(args)
+    _budget(args, scene, targets, "solve")
     with Outputs(scene.inputs) as outs:
         outs.add("--csv", args.csv)
         outs.add("--json", args.json)
@@ -110,9 +120,9 @@ def cmd_render(args: argparse.Namespace) -> int:
     check_image_path(args.output)
     if args.exr is not None and not args.exr.lower().endswith(".exr"):
         raise UsageError(f"--exr {args.exr}: the file name must end in .exr")
-    scene = _load(args)
+    scene, targets = _load(args)
     if scene.camera is not None:
-        _budget(args, scene, "render", pixels=scene.camera.width * scene.camera.height,
+        _budget(args, scene, targets, "render", pixels=scene.camera.width * scene.camera.height,
                 samples=scene.camera.samples if args.samples is None else args.samples)
     with Outputs(scene.inputs) as outs:
         # OpenImageIO picks the format by the file name: the temporaries keep the extension
@@ -130,8 +140,8 @@ def cmd_fit(args: argparse.Namespace) -> int:
     # fit pulls in optimistix, slow to import: only this command pays for it
     from .fit import fit_scene
 
-    scene = _load(args)
-    _budget(args, scene, "fit")
+    scene, targets = _load(args)
+    _budget(args, scene, targets, "fit")
     with Outputs(scene.inputs) as outs:
         outs.add("--json", args.json)
         outs.reserve()
@@ -153,8 +163,8 @@ def cmd_export(args: argparse.Namespace) -> int:
         raise UsageError("export needs --radiance DIR and/or --mitsuba FILE")
     if mitsuba is not None and not mitsuba.lower().endswith(".xml"):
         raise UsageError(f"--mitsuba {mitsuba}: the file name must end in .xml")
-    scene = _load(args)
-    _budget(args, scene, "export", mesh=False)
+    scene, targets = _load(args)
+    _budget(args, scene, targets, "export", mesh=False)
     written: dict[str, str] = {}
     with Outputs(scene.inputs) as outs:
         outs.add("--radiance", radiance, kind="folder")

@@ -12,12 +12,13 @@ from typing import IO
 
 import numpy as np
 
+from ._tolerance import TOL
 from .budget import Job, estimate_job
 from .mesh import Mesh
 from .placement import far_from_origin, point_warnings
 from .pipeline import Result
 from .scene import Scene
-from .sensors import scene_targets, targets_on_faces
+from .sensors import Targets, scene_targets, targets_on_faces
 from .stats import plain
 from .uncertainty import FitResult
 
@@ -53,10 +54,10 @@ def describe_scene(scene: Scene, mesh: Mesh, *, seconds: float) -> str:
     return "\n".join(lines)
 
 
-def scene_warnings(scene: Scene) -> list[str]:
+def scene_warnings(scene: Scene, targets: Targets | None = None) -> list[str]:
     """What every command warns about before its work: points it cannot measure as given, and
-    coordinates too far from the origin for their digits (`placement`)."""
-    targets = scene_targets(scene)
+    coordinates too far from the origin for their digits (`placement`); targets: `scene_targets(scene)`."""
+    targets = scene_targets(scene) if targets is None else targets
     labels = [f"sensor[{k}] '{s.name}'" for k, s in enumerate(scene.sensors)] + list(targets.names[targets.n_sensors:])
     groups = [(f"grid[{k}] '{name}'", rows) for k, (name, rows) in enumerate(targets.grid_slices)]
     out = point_warnings(targets.names, labels, targets.points, targets.normals,
@@ -67,19 +68,33 @@ def scene_warnings(scene: Scene) -> list[str]:
     return out + ([far] if far else [])
 
 
-def scene_job(scene: Scene, mesh: Mesh | None, command: str, *, pixels: int = 0, samples: int = 0) -> Job:
-    """The `budget.Job` of `command` on `scene` meshed as `mesh` (None: no mesh, as for ``export``).
+def _on_a_face_plane(scene: Scene, grid) -> bool:
+    """Whether the grid's corners lie in the plane of some face (its points may read that face's mesh)."""
+    corners = np.array([grid.origin, grid.origin + grid.u, grid.origin + grid.v, grid.origin + grid.u + grid.v])
+    tol = TOL.on_face * scene.length_scale
+    return any(np.all(np.abs(corners @ s.polyhedron.planes[:, :3].T + s.polyhedron.planes[:, 3]) <= tol, axis=0).any()
+               for s in scene.surfaces)
+
+
+def scene_job(scene: Scene, targets: Targets | None, mesh: Mesh | None, command: str, *, pixels: int = 0, samples: int = 0) -> Job:
+    """The `budget.Job` of `command` on `scene` (its `scene_targets`, or None: from the counts, before
+    building them) meshed as `mesh` (None: no mesh, as for ``export``).
 
     Sensors always gather from every mesh point; grid points gather where they
     lie on no meshed face (those near another surface gather too: the count is
     a lower bound there, the memory constants an upper one).
     """
-    targets = scene_targets(scene)
+    if targets is None:  # from the counts alone: every grid point of a grid in no face's plane gathers
+        count = len(scene.sensors) + sum(g.nu * g.nv for g in scene.grids)
+        gathering = len(scene.sensors) + sum(g.nu * g.nv for g in scene.grids if not _on_a_face_plane(scene, g))
+    else:
+        count = len(targets.points)
     if mesh is None:
-        return estimate_job(command, points=0, targets=len(targets.points), gathering=0, lights=len(scene.lights))
-    face, _, _ = targets_on_faces(scene, mesh, targets)
-    gathering = targets.n_sensors + int(np.count_nonzero(face[targets.n_sensors:] < 0))
-    return estimate_job(command, points=mesh.n, targets=len(targets.points), gathering=gathering, lights=len(scene.lights),
+        return estimate_job(command, points=0, targets=count, gathering=0, lights=len(scene.lights))
+    if targets is not None:
+        face, _, _ = targets_on_faces(scene, mesh, targets)
+        gathering = targets.n_sensors + int(np.count_nonzero(face[targets.n_sensors:] < 0))
+    return estimate_job(command, points=mesh.n, targets=count, gathering=gathering, lights=len(scene.lights),
                         pixels=pixels, samples=samples)
 
 

@@ -64,22 +64,22 @@ def scene_targets(scene: Scene) -> Targets:
     Normals are unit vectors (`Sensor` and `Grid` normalise theirs).
     """
     names = [s.name for s in scene.sensors]
-    pts = [s.position for s in scene.sensors]
-    nrm = [s.normal for s in scene.sensors]
+    # arrays per grid, joined once: a grid of millions of points is not a list of rows
+    pts = [np.asarray([s.position for s in scene.sensors], dtype=np.float64).reshape(-1, 3)]
+    nrm = [np.asarray([s.normal for s in scene.sensors], dtype=np.float64).reshape(-1, 3)]
     slices = []
     start = len(names)
     for g in scene.grids:
         p = g.points()
-        for i, j in g.indices():
-            names.append(f"{g.name}[{i},{j}]")
-        pts.extend(p)
-        nrm.extend(np.broadcast_to(g.normal, p.shape))
+        names.extend([f"{g.name}[{i},{j}]" for i, j in g.indices().tolist()])
+        pts.append(p)
+        nrm.append(np.broadcast_to(np.asarray(g.normal, dtype=np.float64), p.shape))
         slices.append((g.name, slice(start, start + len(p))))
         start += len(p)
     return Targets(
         names=tuple(names),
-        points=np.asarray(pts, dtype=np.float64).reshape(-1, 3),
-        normals=np.asarray(nrm, dtype=np.float64).reshape(-1, 3),
+        points=np.concatenate(pts).astype(np.float64, copy=False),
+        normals=np.concatenate(nrm).astype(np.float64, copy=False),
         n_sensors=len(scene.sensors),
         grid_slices=tuple(slices),
     )

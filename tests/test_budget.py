@@ -88,3 +88,20 @@ def test_progress_prints_rate_and_time_left_only_when_on(monkeypatch):
     p.close()
     text = out.getvalue()
     assert "direct light: 5/10 (50 %), about" in text and "left" in text and text.endswith("\n") and "done in" in text
+
+
+def test_a_grid_of_millions_is_refused_from_the_counts_in_seconds(tmp_path, capsys, monkeypatch):
+    """Regression: a mid-air grid of 9 million points ran out of memory, then took a minute to refuse
+    (building 9 million targets first): the counts alone refuse it now."""
+    import time
+
+    import nishita_jax.cli as cli
+
+    monkeypatch.setattr(cli, "scene_targets", lambda *a: pytest.fail("built the targets before refusing"))
+    monkeypatch.setattr(budget, "available_memory", lambda: 8 * 2**30)
+    path = tmp_path / "s.toml"
+    path.write_text(scene(extra='[[grid]]\nname = "air"\norigin = [0.1, 0.1, 1.2]\nu = [2.8, 0, 0]\nv = [0, 1.8, 0]\nnu = 3000\nnv = 3000\n'))
+    t0 = time.perf_counter()
+    for command in ("check", "solve"):
+        refused(capsys, [command, str(path)], "solve job", "9000007 sensor and grid points (9000001 gather)", "(8 GiB)")
+    assert time.perf_counter() - t0 < 20.0
