@@ -24,11 +24,11 @@ from typing import IO, Callable, Sequence
 import jax
 
 from . import __version__
-from .budget import check_budget, parse_bytes, show_progress
+from .budget import Job, check_budget, parse_bytes, show_progress
 from .errors import InputError, UsageError
 from .examples import example_names, example_path
 from .export import export_mitsuba, export_radiance
-from .mesh import build_mesh
+from .mesh import Mesh, build_mesh
 from .outputs import Outputs
 from .pictures import check_image_path, write_image
 from .pipeline import render_scene, solve_scene
@@ -41,32 +41,43 @@ from .scenefile import load_scene
 __all__ = ["main"]
 
 
-def _load(args: argparse.Namespace) -> tuple[Scene, Targets]:
-    """The scene of the command line and its targets, with its warnings printed on stderr."""
+def _read(args: argparse.Namespace) -> Scene:
     if args.example is not None:
         if args.scene is not None:
             raise UsageError("give either a scene file or --example NAME, not both")
-        scene = load_scene(example_path(args.example))
-    elif args.scene is None:
+        return load_scene(example_path(args.example))
+    if args.scene is None:
         raise UsageError("a scene file (or --example NAME) is required")
-    else:
-        scene = load_scene(args.scene)
-    if args.command in ("check", "solve", "fit"):
+    return load_scene(args.scene)
+
+
+def _load(args: argparse.Namespace) -> tuple[Scene, Targets, Mesh | None, list[Job]]:
+    """The scene of the command line, its targets, its mesh and its jobs, each job refused before any
+    work when it does not fit (`budget`), and the scene's warnings printed on stderr.
+
+    ``check`` estimates the jobs of ``solve`` and, with a camera, ``render``; ``export`` needs no mesh.
+    """
+    scene = _read(args)
+    mesh = None if args.command == "export" else build_mesh(scene)
+    sizes = [("solve" if args.command == "check" else args.command, 0, 0)]
+    if args.command in ("check", "render") and scene.camera is not None:
+        samples = scene.camera.samples if getattr(args, "samples", None) is None else args.samples
+        sizes = sizes[:1] if args.command == "check" else []
+        sizes.append(("render", scene.camera.width * scene.camera.height, samples))
+    limit = _max_memory(args)
+    if mesh is not None:
         # from the counts, before building millions of targets: a 9-million-point grid refused in seconds
-        check_budget(scene_job(scene, None, build_mesh(scene), "solve" if args.command == "check" else args.command), _max_memory(args))
+        for command, pixels, samples in sizes:
+            check_budget(scene_job(scene, None, mesh, command, pixels=pixels, samples=samples), limit)
     targets = scene_targets(scene)
     for warning in scene_warnings(scene, targets):
         print(f"nishita-jax: warning: {warning}", file=sys.stderr)
-    return scene, targets
-
-
-def _budget(args: argparse.Namespace, scene: Scene, targets: Targets, command: str, *, pixels: int = 0, samples: int = 0,
-            mesh: bool = True) -> None:
-    """Refuse, before any work, a job that does not fit in memory (`budget`); announce it when it is long."""
-    job = scene_job(scene, targets, build_mesh(scene) if mesh else None, command, pixels=pixels, samples=samples)
-    check_budget(job, _max_memory(args))
-    if job.seconds > 30:
-        print(f"nishita-jax: {job.describe()}", file=sys.stderr)
+    jobs = [scene_job(scene, targets, mesh, command, pixels=pixels, samples=samples) for command, pixels, samples in sizes]
+    for job in jobs:
+        check_budget(job, limit)  # what check accepts, solve and render can do
+        if job.seconds > 30 and args.command != "check":
+            print(f"nishita-jax: {job.describe()}", file=sys.stderr)
+    return scene, targets, mesh, jobs
 
 
 def _max_memory(args: argparse.Namespace) -> int | None:
@@ -86,25 +97,17 @@ def _text(write: Callable[[IO[str]], None]) -> Callable[[str], None]:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    scene, targets = _load(args)
     t0 = time.perf_counter()
-    mesh = build_mesh(scene)
-    seconds = time.perf_counter() - t0
-    jobs = [scene_job(scene, targets, mesh, "solve")]
-    if scene.camera is not None:
-        jobs.append(scene_job(scene, targets, mesh, "render", pixels=scene.camera.width * scene.camera.height, samples=scene.camera.samples))
-    limit = _max_memory(args)
-    for job in jobs:
-        check_budget(job, limit)  # what check accepts, solve and render can do
-    print(describe_scene(scene, mesh, seconds=seconds))
+    scene, _, mesh, jobs = _load(args)
+    assert mesh is not None
+    print(describe_scene(scene, mesh, seconds=time.perf_counter() - t0))
     for job in jobs:
         print(job.describe())
     return 0
 
 
 def cmd_solve(args: argparse.Namespace) -> int:
-    scene, targets = _load(args)
-    _budget(args, scene, targets, "solve")
+    scene, _, _, _ = _load(args)
     with Outputs(scene.inputs) as outs:
         outs.add("--csv", args.csv)
         outs.add("--json", args.json)
@@ -120,10 +123,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     check_image_path(args.output)
     if args.exr is not None and not args.exr.lower().endswith(".exr"):
         raise UsageError(f"--exr {args.exr}: the file name must end in .exr")
-    scene, targets = _load(args)
-    if scene.camera is not None:
-        _budget(args, scene, targets, "render", pixels=scene.camera.width * scene.camera.height,
-                samples=scene.camera.samples if args.samples is None else args.samples)
+    scene, _, _, _ = _load(args)
     with Outputs(scene.inputs) as outs:
         # OpenImageIO picks the format by the file name: the temporaries keep the extension
         outs.add("-o", args.output, suffix=os.path.splitext(args.output)[1])
@@ -140,8 +140,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     # fit pulls in optimistix, slow to import: only this command pays for it
     from .fit import fit_scene
 
-    scene, targets = _load(args)
-    _budget(args, scene, targets, "fit")
+    scene, _, _, _ = _load(args)
     with Outputs(scene.inputs) as outs:
         outs.add("--json", args.json)
         outs.reserve()
@@ -163,8 +162,7 @@ def cmd_export(args: argparse.Namespace) -> int:
         raise UsageError("export needs --radiance DIR and/or --mitsuba FILE")
     if mitsuba is not None and not mitsuba.lower().endswith(".xml"):
         raise UsageError(f"--mitsuba {mitsuba}: the file name must end in .xml")
-    scene, targets = _load(args)
-    _budget(args, scene, targets, "export", mesh=False)
+    scene, _, _, _ = _load(args)
     written: dict[str, str] = {}
     with Outputs(scene.inputs) as outs:
         outs.add("--radiance", radiance, kind="folder")
