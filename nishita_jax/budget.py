@@ -65,6 +65,9 @@ _BASE_BYTES = 400 * 2**20
 _PAIRS_PER_S = 2e7       # visibility and form factors
 _LIGHT_POINTS_PER_S = 2e5  # shadowed direct light, worst kind
 _RAYS_PER_S = 2e5
+#: the exact near field of one gathering target (`nearfield.gather_exact_pairs`);
+#: measured: 20 000 mid-air sensors, 19 s of a 34 s solve
+_NEAR_S_PER_TARGET = 1e-3
 #: starting JAX and compiling the kernels of a new size (measured: 5-10 s of
 #: a cold 4 000-point solve on this 2-core machine)
 _START_S = 5.0
@@ -107,8 +110,8 @@ class Job:
 
     @property
     def seconds(self) -> float:
-        return (_START_S + (self.pairs + self.gathering * self.points) / _PAIRS_PER_S + self.light_points / _LIGHT_POINTS_PER_S
-                + self.rays / _RAYS_PER_S)
+        return (_START_S + (self.pairs + self.gathering * self.points) / _PAIRS_PER_S + self.gathering * _NEAR_S_PER_TARGET
+                + self.light_points / _LIGHT_POINTS_PER_S + self.rays / _RAYS_PER_S)
 
     def describe(self) -> str:
         """One line: the counts, the memory and the time."""
