@@ -194,16 +194,21 @@ def hull_polyhedron(points: Float[NDArray, "N 3"]) -> ConvexPolyhedron:
         raise GeometryError("the points enclose no volume")
     # merge hull facets that share a plane
     eq = hull.equations
+    # (the first plane each facet matches, as a loop over the planes would find it, but one
+    # array test per facet: the hull of 2 000 points has 4 000 facets, 32 s as a double loop)
     faces_of_plane: list[list[int]] = []
-    plane_rows: list[np.ndarray] = []
+    planes = np.empty((len(eq), 4))
+    count = 0
     for s, row in enumerate(eq):
-        for k, ref in enumerate(plane_rows):
-            if np.abs(row[:3] @ ref[:3] - 1.0) < TOL.hull_coplanar and abs(row[3] - ref[3]) < TOL.hull_coplanar:
-                faces_of_plane[k].append(s)
-                break
+        ref = planes[:count]
+        match = np.flatnonzero((np.abs(ref[:, :3] @ row[:3] - 1.0) < TOL.hull_coplanar) & (np.abs(ref[:, 3] - row[3]) < TOL.hull_coplanar))
+        if len(match):
+            faces_of_plane[match[0]].append(s)
         else:
-            plane_rows.append(row)
+            planes[count] = row
+            count += 1
             faces_of_plane.append([s])
+    plane_rows = planes[:count]
     used = np.unique(hull.simplices)
     remap = -np.ones(len(points), dtype=np.int64)
     remap[used] = np.arange(len(used))
