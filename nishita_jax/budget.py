@@ -12,9 +12,10 @@ so no run is killed for memory half way, and `Job.describe` is what
 
 The constants are measured upper bounds of this package's own arrays (bytes
 per pair, per ray, ...), not a model of the machine: an estimate is within a
-factor of about 2 of the peak, and on the safe side (measured: the empty
+factor of about 3 of the peak, and on the safe side (measured: the empty
 room and the computer room, 4 508 and 4 185 points, peak at 512 and 476 MiB
-resident against estimates of 872 and 815 MiB).
+resident against estimates of 1.4 and 1.5 GiB; a room of 996 small faces
+peaked at 6.5 GB against 6.6 GB).
 
 `Progress` prints one line on stderr for a stage that runs longer than a
 couple of seconds, with its rate and the time left; the command line turns
@@ -58,6 +59,12 @@ _LIGHT_POINT_BYTES = 8 + 64
 _RAY_BYTES = 2 * 3 * 8 + 8 * 8
 #: the rays shaded at once (`rays.DEFAULT_CHUNK`), each with its hit record
 _RAY_CHUNK_BYTES = 256 * 2**20
+#: per near pair (mesh points closer than `nearfield.NEAR_FIELD_CELLS` cells,
+#: whose factor is exact): the padded polygons and the clipping's temporaries.
+#: Measured: a room of 996 small faces, 3 984 points, 2.9 million near pairs,
+#: peaked at 6.5 GB and spent 60 s in the near field
+_NEAR_PAIR_BYTES = 2048
+_NEAR_PAIRS_PER_S = 5e4
 #: the interpreter, JAX and the scene itself
 _BASE_BYTES = 400 * 2**20
 
@@ -85,6 +92,7 @@ class Job:
     pixels: int = 0
     samples: int = 0
     dense: bool = True
+    near_pairs: int = 0
 
     @property
     def pairs(self) -> int:
@@ -106,16 +114,17 @@ class Job:
         gather = _GATHER_PAIR_BYTES * self.gathering * n
         direct = _LIGHT_POINT_BYTES * self.light_points
         render = _RAY_BYTES * self.rays + (_RAY_CHUNK_BYTES if self.rays else 0)
-        return int(_BASE_BYTES + operator + gather + direct + render)
+        return int(_BASE_BYTES + operator + _NEAR_PAIR_BYTES * self.near_pairs + gather + direct + render)
 
     @property
     def seconds(self) -> float:
         return (_START_S + (self.pairs + self.gathering * self.points) / _PAIRS_PER_S + self.gathering * _NEAR_S_PER_TARGET
+                + self.near_pairs / _NEAR_PAIRS_PER_S
                 + self.light_points / _LIGHT_POINTS_PER_S + self.rays / _RAYS_PER_S)
 
     def describe(self) -> str:
         """One line: the counts, the memory and the time."""
-        parts = [f"{self.points} mesh points ({self.pairs:.3g} pairs)", f"{self.targets} sensor and grid points ({self.gathering} gather)",
+        parts = [f"{self.points} mesh points ({self.pairs:.3g} pairs, {self.near_pairs:.3g} near)", f"{self.targets} sensor and grid points ({self.gathering} gather)",
                  f"{self.lights} lights x {self.points + self.targets} points"]
         if self.rays:
             parts.append(f"{self.pixels} pixels x {self.samples} samples")
@@ -139,7 +148,7 @@ def format_bytes(b: float) -> str:
 
 
 def estimate_job(command: str, *, points: int, targets: int, gathering: int, lights: int,
-                 pixels: int = 0, samples: int = 0, dense_limit: int | None = None) -> Job:
+                 pixels: int = 0, samples: int = 0, dense_limit: int | None = None, near_pairs: int = 0) -> Job:
     """The `Job` of a command.
 
     points: mesh points; targets: sensors and grid points, `gathering` of
@@ -150,7 +159,7 @@ def estimate_job(command: str, *, points: int, targets: int, gathering: int, lig
     """
     limit = available_memory() // 2 if dense_limit is None else dense_limit
     dense = _DENSE_PAIR_BYTES * points * points <= limit
-    return Job(command, int(points), int(targets), int(gathering), int(lights), int(pixels), int(samples), dense)
+    return Job(command, int(points), int(targets), int(gathering), int(lights), int(pixels), int(samples), dense, int(near_pairs))
 
 
 def available_memory() -> int:

@@ -11,10 +11,12 @@ import json
 from typing import IO
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ._tolerance import TOL
 from .budget import Job, estimate_job
 from .mesh import Mesh
+from .nearfield import NEAR_FIELD_CELLS, mesh_positions
 from .placement import far_from_origin, point_warnings
 from .pipeline import Result
 from .scene import Scene
@@ -94,8 +96,11 @@ def scene_job(scene: Scene, targets: Targets | None, mesh: Mesh | None, command:
     if targets is not None:
         face, _, _ = targets_on_faces(scene, mesh, targets)
         gathering = targets.n_sensors + int(np.count_nonzero(face[targets.n_sensors:] < 0))
+    # the mesh pairs close enough for the exact near field (`nearfield`): its cost grows with them
+    positions = mesh_positions(mesh)
+    near = int(cKDTree(positions).query_ball_point(positions, r=NEAR_FIELD_CELLS * mesh.cell_size, return_length=True).sum()) if mesh.n else 0
     return estimate_job(command, points=mesh.n, targets=count, gathering=gathering, lights=len(scene.lights),
-                        pixels=pixels, samples=samples)
+                        pixels=pixels, samples=samples, near_pairs=near)
 
 
 def describe_mesh(scene, mesh, *, seconds: float) -> list[str]:
