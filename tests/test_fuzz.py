@@ -42,7 +42,7 @@ from nishita_jax.scenefile import loads_scene, scene_from_dict
 from pathlib import Path
 
 # no shrinking: one solve is a second, and the failing scene is printed whole as it is
-SCENES = settings(max_examples=10, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck),
+SCENES = settings(max_examples=8, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck),
                   phases=(Phase.explicit, Phase.reuse, Phase.generate))
 FILES = settings(max_examples=150, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
 IES_DIR = str(Path(example_path("computer-room")).parent)

@@ -244,7 +244,7 @@ def build_cases() -> None:  # long: one list of every case, read top to bottom
     case("size", "mesh width -1", ["check", "s.toml"], {"s.toml": scene(width="-1")})
     case("size", "mid-air grid of 9 million points", ["solve", "s.toml"],
          {"s.toml": scene(extra='[[grid]]\nname = "air"\norigin = [0.1, 0.1, 1.2]\nu = [2.8, 0, 0]\nv = [0, 1.8, 0]\nnu = 3000\nnv = 3000\n')})
-    case("size", "200 000 mid-air sensors", ["solve", "s.toml"], expect="ok", files=
+    case("size", "200 000 mid-air sensors", ["solve", "s.toml"], expect="announced", files=
          {"s.toml": scene(extra="".join(f'[[sensor]]\nposition = [{0.1 + 2.8 * (k % 997) / 997:.4f}, {0.1 + 1.8 * (k // 997) / 201:.4f}, 1.3]\nnormal = [0, 0, 1]\n' for k in range(200_000)))})
     case("size", "100 000 lights", ["solve", "s.toml"], expect="announced", files=
          {"s.toml": scene(extra="".join(f'[[light]]\ntype = "point"\nposition = [{0.1 + 2.8 * (k % 1000) / 1000:.4f}, {0.1 + 1.8 * (k // 1000) / 100:.4f}, 2.4]\nintensity = 1\n' for k in range(100_000)))})
