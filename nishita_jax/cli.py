@@ -48,7 +48,20 @@ def _read(args: argparse.Namespace) -> Scene:
         return load_scene(example_path(args.example))
     if args.scene is None:
         raise UsageError("a scene file (or --example NAME) is required")
+    try:
+        size = os.stat(args.scene).st_size
+    except OSError:
+        size = 0  # load_scene names what is wrong
+    if size > READ_ANNOUNCE_BYTES:
+        print(f"nishita-jax: reading {args.scene} ({size / 1e6:.1f} MB): about {size * READ_SECONDS_PER_BYTE:.0f} s before anything else",
+              file=sys.stderr, flush=True)
     return load_scene(args.scene)
+
+
+#: a scene file larger than this is announced before it is read (200 000 sensors,
+#: 12 MB, took 90 s to read and check on this 2-core machine, loaded)
+READ_ANNOUNCE_BYTES = 1_000_000
+READ_SECONDS_PER_BYTE = 7.5e-6
 
 
 def _load(args: argparse.Namespace) -> tuple[Scene, Targets, Mesh | None, list[Job]]:

@@ -105,3 +105,15 @@ def test_a_grid_of_millions_is_refused_from_the_counts_in_seconds(tmp_path, caps
     for command in ("check", "solve"):
         refused(capsys, [command, str(path)], "solve job", "9000007 sensor and grid points (9000001 gather)", "(8 GiB)")
     assert time.perf_counter() - t0 < 20.0
+
+
+def test_a_large_scene_file_is_announced_before_it_is_read(tmp_path, capsys, monkeypatch):
+    """Regression: 200 000 sensors (12 MB) were read for 90 s without a word."""
+    import nishita_jax.cli as cli
+
+    monkeypatch.setattr(cli, "READ_ANNOUNCE_BYTES", 100)
+    path = tmp_path / "s.toml"
+    path.write_text(scene())
+    assert main(["check", str(path)]) == 0
+    err = capsys.readouterr().err
+    assert err.startswith(f"nishita-jax: reading {path} (0.0 MB): about 0 s before anything else")

@@ -330,7 +330,7 @@ def run_case(c: Case, timeout: float) -> dict:
     lines = [l for l in err.splitlines() if l.strip()]
     if rc is None:
         # a long job is allowed if it said so before it started (the estimate) and shows its progress
-        outcome = "announced" if any("time about" in l for l in lines) else "timeout"
+        outcome = "announced" if any("time about" in l or "before anything else" in l for l in lines) else "timeout"
     elif rc == 2 and lines and lines[-1].startswith("nishita-jax") and ": error:" in lines[-1] and not any("Traceback" in l for l in lines):
         outcome = "refused"  # one line (argparse's usage errors print their usage line first)
     elif rc == 0:
