@@ -24,29 +24,77 @@ from typing import IO, Callable, Sequence
 import jax
 
 from . import __version__
+from .budget import Job, check_budget, parse_bytes, show_progress
 from .errors import InputError, UsageError
 from .examples import example_names, example_path
 from .export import export_mitsuba, export_radiance
-from .mesh import build_mesh
+from .mesh import Mesh, build_mesh
 from .outputs import Outputs
 from .pictures import check_image_path, write_image
 from .pipeline import render_scene, solve_scene
 from .precision import enable_float64
-from .report import describe_scene, fit_summary, solve_summary, write_fit_json, write_solve_csv, write_solve_json
-from .scene import Scene
+from .report import scene_job, scene_warnings, describe_scene, fit_summary, solve_summary, write_fit_json, write_solve_csv, write_solve_json
+from .scene import MAX_SAMPLES, Scene
+from .sensors import Targets, scene_targets
 from .scenefile import load_scene
 
 __all__ = ["main"]
 
 
-def _load(args: argparse.Namespace) -> Scene:
+def _read(args: argparse.Namespace) -> Scene:
     if args.example is not None:
         if args.scene is not None:
             raise UsageError("give either a scene file or --example NAME, not both")
         return load_scene(example_path(args.example))
     if args.scene is None:
         raise UsageError("a scene file (or --example NAME) is required")
+    try:
+        size = os.stat(args.scene).st_size
+    except OSError:
+        size = 0  # load_scene names what is wrong
+    if size > READ_ANNOUNCE_BYTES:
+        print(f"nishita-jax: reading {args.scene} ({size / 1e6:.1f} MB): about {size * READ_SECONDS_PER_BYTE:.0f} s before anything else",
+              file=sys.stderr, flush=True)
     return load_scene(args.scene)
+
+
+#: a scene file larger than this is announced before it is read (200 000 sensors,
+#: 12 MB, took 90 s to read and check on this 2-core machine, loaded)
+READ_ANNOUNCE_BYTES = 1_000_000
+READ_SECONDS_PER_BYTE = 7.5e-6
+
+
+def _load(args: argparse.Namespace) -> tuple[Scene, Targets, Mesh | None, list[Job]]:
+    """The scene of the command line, its targets, its mesh and its jobs, each job refused before any
+    work when it does not fit (`budget`), and the scene's warnings printed on stderr.
+
+    ``check`` estimates the jobs of ``solve`` and, with a camera, ``render``; ``export`` needs no mesh.
+    """
+    scene = _read(args)
+    mesh = None if args.command == "export" else build_mesh(scene)
+    sizes = [("solve" if args.command == "check" else args.command, 0, 0)]
+    if args.command in ("check", "render") and scene.camera is not None:
+        samples = scene.camera.samples if getattr(args, "samples", None) is None else args.samples
+        sizes = sizes[:1] if args.command == "check" else []
+        sizes.append(("render", scene.camera.width * scene.camera.height, samples))
+    limit = _max_memory(args)
+    if mesh is not None:
+        # from the counts, before building millions of targets: a 9-million-point grid refused in seconds
+        for command, pixels, samples in sizes:
+            check_budget(scene_job(scene, None, mesh, command, pixels=pixels, samples=samples), limit)
+    targets = scene_targets(scene)
+    for warning in scene_warnings(scene, targets):
+        print(f"nishita-jax: warning: {warning}", file=sys.stderr)
+    jobs = [scene_job(scene, targets, mesh, command, pixels=pixels, samples=samples) for command, pixels, samples in sizes]
+    for job in jobs:
+        check_budget(job, limit)  # what check accepts, solve and render can do
+        if job.seconds > 30 and args.command != "check":
+            print(f"nishita-jax: {job.describe()}", file=sys.stderr)
+    return scene, targets, mesh, jobs
+
+
+def _max_memory(args: argparse.Namespace) -> int | None:
+    return None if args.max_memory is None else parse_bytes(args.max_memory)
 
 
 def _text(write: Callable[[IO[str]], None]) -> Callable[[str], None]:
@@ -62,15 +110,17 @@ def _text(write: Callable[[IO[str]], None]) -> Callable[[str], None]:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    scene = _load(args)
     t0 = time.perf_counter()
-    mesh = build_mesh(scene)
+    scene, _, mesh, jobs = _load(args)
+    assert mesh is not None
     print(describe_scene(scene, mesh, seconds=time.perf_counter() - t0))
+    for job in jobs:
+        print(job.describe())
     return 0
 
 
 def cmd_solve(args: argparse.Namespace) -> int:
-    scene = _load(args)
+    scene, _, _, _ = _load(args)
     with Outputs(scene.inputs) as outs:
         outs.add("--csv", args.csv)
         outs.add("--json", args.json)
@@ -86,7 +136,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     check_image_path(args.output)
     if args.exr is not None and not args.exr.lower().endswith(".exr"):
         raise UsageError(f"--exr {args.exr}: the file name must end in .exr")
-    scene = _load(args)
+    scene, _, _, _ = _load(args)
     with Outputs(scene.inputs) as outs:
         # OpenImageIO picks the format by the file name: the temporaries keep the extension
         outs.add("-o", args.output, suffix=os.path.splitext(args.output)[1])
@@ -103,7 +153,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     # fit pulls in optimistix, slow to import: only this command pays for it
     from .fit import fit_scene
 
-    scene = _load(args)
+    scene, _, _, _ = _load(args)
     with Outputs(scene.inputs) as outs:
         outs.add("--json", args.json)
         outs.reserve()
@@ -125,7 +175,7 @@ def cmd_export(args: argparse.Namespace) -> int:
         raise UsageError("export needs --radiance DIR and/or --mitsuba FILE")
     if mitsuba is not None and not mitsuba.lower().endswith(".xml"):
         raise UsageError(f"--mitsuba {mitsuba}: the file name must end in .xml")
-    scene = _load(args)
+    scene, _, _, _ = _load(args)
     written: dict[str, str] = {}
     with Outputs(scene.inputs) as outs:
         outs.add("--radiance", radiance, kind="folder")
@@ -168,6 +218,7 @@ def _parser() -> argparse.ArgumentParser:
     def scene_args(q: argparse.ArgumentParser) -> None:
         q.add_argument("scene", nargs="?", help="the scene file (TOML)")
         q.add_argument("--example", metavar="NAME", help=f"a shipped scene instead of a file ({', '.join(example_names())})")
+        q.add_argument("--max-memory", metavar="SIZE", help="refuse a job whose estimated memory exceeds SIZE (4GiB, 500MB; default: the memory free)")
 
     q = sub.add_parser("check", help="validate a scene and print what it holds and its mesh")
     scene_args(q)
@@ -233,10 +284,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _bench_main(argv[1:])
     parser = _parser()
     args = parser.parse_args(argv)
-    if getattr(args, "samples", None) is not None and args.samples < 1:
-        parser.error("--samples must be at least 1")
+    if getattr(args, "samples", None) is not None and not 1 <= args.samples <= MAX_SAMPLES:
+        parser.error(f"--samples must be in 1-{MAX_SAMPLES} (as [camera] samples)")
     if args.command != "check":
         _enable_compilation_cache()
+    show_progress(True)  # for this command only: a caller in Python stays silent after it
     try:
         return int(args.func(args) or 0)
     except InputError as exc:
@@ -252,6 +304,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"nishita-jax: internal error: this is a bug in nishita-jax {__version__}; please report it with the traceback above",
               file=sys.stderr)
         return 1
+    finally:
+        show_progress(False)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -4,7 +4,7 @@
 Every source is a small frozen dataclass deriving from `Light` and answers the
 same questions:
 
-* `Light.flux` (lm) and `Light.bounds` ((2, 3) box);
+* `Light.flux` (lm), `Light.bounds` ((2, 3) box), `Light.corners` (hull: `placement`);
 * `Light.illuminance`: the unshadowed exact illuminance at points, by the
   closed form of its kind (`nishita_jax.direct`);
 * `Light.shadowed`: its shadow test, given those values, the occluders, the
@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import itertools
 import time
 from typing import Callable, ClassVar, Mapping, Sequence
 
@@ -46,10 +47,11 @@ from . import rules as rule
 from .rules import FieldChecks, LightTable, Rule
 from ._tolerance import TOL
 from ._types import Bool, Float, Int, NDArray
+from .budget import Progress
 from .direct import point_illuminance, polygon_illuminance, polyhedron_illuminance, segment_illuminance
 from .errors import ArgumentError, IESError
 from .geometry import ConvexPolyhedron, inside_polygon, polygon_area, polygon_normal, ray_polyhedron_hits
-from .ies import Photometry, c0_across_aim, ies_candela_toward, load_ies
+from .ies import MAX_CANDELA, Photometry, c0_across_aim, ies_candela_toward, load_ies
 from .ldt import Eulumdat, load_ldt
 from .penumbra import polygon_source_shadowed
 from .shadows import Shadowed, linear_source_shadowed, point_source_shadowed
@@ -112,6 +114,10 @@ class Light(abc.ABC):
     @abc.abstractmethod
     def bounds(self) -> Float[NDArray, "2 3"]:
         """(2, 3): the lowest and highest corner of the source's bounding box."""
+
+    def corners(self) -> Float[NDArray, "m 3"]:
+        """(m, 3): points whose convex hull holds the source; this default: the corners of `bounds`."""
+        return np.array(list(itertools.product(*self.bounds().T)))
 
     @abc.abstractmethod
     def illuminance(self, points: Float[NDArray, "N 3"], normals: Float[NDArray, "N 3"]) -> Float[NDArray, " N"]:
@@ -258,7 +264,7 @@ class IESPointLight(Light):
         "photometry": rule.instance_of(Photometry, "a Photometry (nishita_jax.ies)"),
         "aim": rule.direction,
         "c0": rule.ies_c0,
-        "scale": rule.not_negative,
+        "scale": rule.non_negative,
         "path": rule.instance_of(str, "a string"),
     }
 
@@ -283,7 +289,8 @@ class IESPointLight(Light):
 
     def to_dict(self) -> dict[str, object]:
         factor = self.photometry.factor
-        mult = self.scale / factor if factor != 0.0 else 1.0
+        # a file whose factors are 0 gives no light whatever the scene's multiplier
+        mult = self.scale / factor if factor > 0.0 else 1.0
         return {"type": "point", "position": _list(self.position), self.FILE_KEY: self.path,
                 "aim": _list(self.aim), "c0": _list(self.c0), "multiplier": mult}
 
@@ -312,6 +319,10 @@ class IESPointLight(Light):
         c0 = c0_across_aim(aim, check("c0", table.vector("c0", [1.0, 0.0, 0.0])))
         multiplier = rule.non_negative(table.number("multiplier", 1.0), "multiplier", table.err, check.fields)
         scale = multiplier * photometry.factor
+        for where, peak in ((key, photometry.factor * float(photometry.table.max())), ("multiplier", scale * float(photometry.table.max()))):
+            if not peak <= MAX_CANDELA:
+                raise table.err(where, f"{rel} times its factors{' and this multiplier' if where == 'multiplier' else ''} peaks at "
+                                     f"{peak:g} cd, more than any lamp gives (at most {MAX_CANDELA:g} cd)")
         return cls(position=position, aim=aim, c0=c0 / np.linalg.norm(c0), scale=scale, path=rel, **fields)
 
 
@@ -355,6 +366,9 @@ class LinearLight(Light):
         p = np.stack([self.start, self.end])
         return np.stack([p.min(axis=0), p.max(axis=0)])
 
+    def corners(self) -> Float[NDArray, "m 3"]:
+        return np.stack([self.start, self.end])
+
     def illuminance(self, points: Float[NDArray, "N 3"], normals: Float[NDArray, "N 3"]) -> Float[NDArray, " N"]:
         return segment_illuminance(points, normals, self.start, self.end, self.intensity)
 
@@ -393,6 +407,9 @@ class AreaLight(Light):
 
     def bounds(self) -> Float[NDArray, "2 3"]:
         return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+
+    def corners(self) -> Float[NDArray, "m 3"]:
+        return self.vertices
 
     def illuminance(self, points: Float[NDArray, "N 3"], normals: Float[NDArray, "N 3"]) -> Float[NDArray, " N"]:
         return polygon_illuminance(points, normals, self.vertices, self.luminance)
@@ -440,6 +457,9 @@ class PolyhedronLight(Light):
 
     def bounds(self) -> Float[NDArray, "2 3"]:
         return self.polyhedron.bounds
+
+    def corners(self) -> Float[NDArray, "m 3"]:
+        return self.polyhedron.vertices
 
     def illuminance(self, points: Float[NDArray, "N 3"], normals: Float[NDArray, "N 3"]) -> Float[NDArray, " N"]:
         return polyhedron_illuminance(points, normals, self.polyhedron, self.luminance)
@@ -515,10 +535,8 @@ class DirectResult:
     @property
     def stats(self) -> dict:
         """Plain numbers for reports: per light and summed."""
-        lights = [
-            {"lit": int(a), "umbra": int(b), "penumbra": int(c), "skipped": int(d), "seconds": float(s)}
-            for a, b, c, d, s in zip(self.lit, self.umbra, self.penumbra, self.skipped, self.seconds)
-        ]
+        lights = [{"lit": int(a), "umbra": int(b), "penumbra": int(c), "skipped": int(d), "seconds": float(s)}
+                  for a, b, c, d, s in zip(self.lit, self.umbra, self.penumbra, self.skipped, self.seconds)]
         settled = int(self.lit.sum() + self.umbra.sum() + self.skipped.sum())
         work = settled + int(self.penumbra.sum())
         return {
@@ -533,9 +551,8 @@ class DirectResult:
         }
 
 
-def _receivers(
-    points: NDArray, normals: NDArray, occluders: Sequence[ConvexPolyhedron], owner: NDArray | None, length_scale: float
-) -> tuple[NDArray, NDArray, tuple[ConvexPolyhedron, ...], NDArray]:
+def _receivers(points: NDArray, normals: NDArray, occluders: Sequence[ConvexPolyhedron], owner: NDArray | None,
+               length_scale: float) -> tuple[NDArray, NDArray, tuple[ConvexPolyhedron, ...], NDArray]:
     """The arguments of `direct_illuminance`, checked: (points, unit normals, occluders, owner)."""
     points = np.asarray(points, dtype=np.float64)
     normals = np.asarray(normals, dtype=np.float64)
@@ -593,6 +610,7 @@ def direct_illuminance(
     counts = np.zeros((4, len(lights)), dtype=np.int64)
     seconds = np.zeros(len(lights))
     clipped = np.zeros(n, dtype=bool)
+    progress = Progress(f"direct light at {n} points", len(lights))
     for li, light in enumerate(lights):
         clock = time.perf_counter()
         if not isinstance(light, Light):
@@ -606,6 +624,8 @@ def direct_illuminance(
         clipped |= result.exact
         counts[:, li] = [result.lit.sum(), result.umbra.sum(), result.exact.sum(), n - (free > 0.0).sum()]
         seconds[li] = time.perf_counter() - clock
+        progress.update(li + 1)
+    progress.close()
     return DirectResult(
         per_light=per_light,
         total=per_light.sum(axis=0),

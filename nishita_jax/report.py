@@ -11,17 +11,23 @@ import json
 from typing import IO
 
 import numpy as np
+from scipy.spatial import cKDTree
 
+from ._tolerance import TOL
+from .budget import Job, estimate_job
 from .en12464 import REQUIREMENTS, requirement_line
 from .ies import FILE_GENERATION_TYPES
 from .lights import IESPointLight, LDTPointLight, Light
 from .mesh import Mesh
+from .nearfield import NEAR_FIELD_CELLS, mesh_positions
+from .placement import far_from_origin, point_warnings
 from .pipeline import Result
 from .scene import Scene
+from .sensors import Targets, scene_targets, targets_on_faces
 from .stats import plain
 from .uncertainty import FitResult
 
-__all__ = ["describe_scene", "describe_mesh", "solve_summary", "write_solve_csv", "write_solve_json", "fit_summary", "write_fit_json", "CSV_HEADER"]
+__all__ = ["scene_warnings", "scene_job", "describe_scene", "describe_mesh", "solve_summary", "write_solve_csv", "write_solve_json", "fit_summary", "write_fit_json", "CSV_HEADER"]
 
 CSV_HEADER = ["name", "x", "y", "z", "nx", "ny", "nz", "direct", "indirect", "total"]
 
@@ -70,6 +76,53 @@ def _photometry_note(light: Light) -> str:
     if isinstance(light, LDTPointLight) and light.eulumdat is not None:
         note += f", LOR {light.eulumdat.lor:g} %, {light.eulumdat.flux:g} lm lamps"
     return note + ")"
+
+
+def scene_warnings(scene: Scene, targets: Targets | None = None) -> list[str]:
+    """What every command warns about before its work: points it cannot measure as given, and
+    coordinates too far from the origin for their digits (`placement`); targets: `scene_targets(scene)`."""
+    targets = scene_targets(scene) if targets is None else targets
+    labels = [f"sensor[{k}] '{s.name}'" for k, s in enumerate(scene.sensors)] + list(targets.names[targets.n_sensors:])
+    groups = [(f"grid[{k}] '{name}'", rows) for k, (name, rows) in enumerate(targets.grid_slices)]
+    out = point_warnings(targets.names, labels, targets.points, targets.normals,
+                         None if scene.room is None else scene.room.polyhedron,
+                         [(s.name, s.polyhedron) for s in scene.solids], scene.length_scale, groups)
+    corners = [s.polyhedron.vertices for s in scene.surfaces] + [light.corners() for light in scene.lights] + [targets.points]
+    far = far_from_origin(np.concatenate(corners), scene.length_scale)
+    return out + ([far] if far else [])
+
+
+def _on_a_face_plane(scene: Scene, grid) -> bool:
+    """Whether the grid's corners lie in the plane of some face (its points may read that face's mesh)."""
+    corners = np.array([grid.origin, grid.origin + grid.u, grid.origin + grid.v, grid.origin + grid.u + grid.v])
+    tol = TOL.on_face * scene.length_scale
+    return any(np.all(np.abs(corners @ s.polyhedron.planes[:, :3].T + s.polyhedron.planes[:, 3]) <= tol, axis=0).any()
+               for s in scene.surfaces)
+
+
+def scene_job(scene: Scene, targets: Targets | None, mesh: Mesh | None, command: str, *, pixels: int = 0, samples: int = 0) -> Job:
+    """The `budget.Job` of `command` on `scene` (its `scene_targets`, or None: from the counts, before
+    building them) meshed as `mesh` (None: no mesh, as for ``export``).
+
+    Sensors always gather from every mesh point; grid points gather where they
+    lie on no meshed face (those near another surface gather too: the count is
+    a lower bound there, the memory constants an upper one).
+    """
+    if targets is None:  # from the counts alone: every grid point of a grid in no face's plane gathers
+        count = len(scene.sensors) + sum(g.nu * g.nv for g in scene.grids)
+        gathering = len(scene.sensors) + sum(g.nu * g.nv for g in scene.grids if not _on_a_face_plane(scene, g))
+    else:
+        count = len(targets.points)
+    if mesh is None:
+        return estimate_job(command, points=0, targets=count, gathering=0, lights=len(scene.lights))
+    if targets is not None:
+        face, _, _ = targets_on_faces(scene, mesh, targets)
+        gathering = targets.n_sensors + int(np.count_nonzero(face[targets.n_sensors:] < 0))
+    # the mesh pairs close enough for the exact near field (`nearfield`): its cost grows with them
+    positions = mesh_positions(mesh)
+    near = int(cKDTree(positions).query_ball_point(positions, r=NEAR_FIELD_CELLS * mesh.cell_size, return_length=True).sum()) if mesh.n else 0
+    return estimate_job(command, points=mesh.n, targets=count, gathering=gathering, lights=len(scene.lights),
+                        pixels=pixels, samples=samples, near_pairs=near)
 
 
 def describe_mesh(scene, mesh, *, seconds: float) -> list[str]:
