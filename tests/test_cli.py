@@ -69,13 +69,14 @@ def test_solve_writes_the_contract_columns_and_keys(small, tmp_path, capsys):
     assert main(["solve", str(small), "--csv", str(out_csv), "--json", str(out_json)]) == 0
     with out_csv.open() as fh:
         rows = list(csv.reader(fh))
-    assert rows[0] == ["name", "x", "y", "z", "nx", "ny", "nz", "direct", "indirect", "total"]
+    # the contract's columns, in order, then the extension total_error (SCENE_FORMAT.md, "Extensions")
+    assert rows[0] == ["name", "x", "y", "z", "nx", "ny", "nz", "direct", "indirect", "total", "total_error"]
     names = [r[0] for r in rows[1:]]
     assert names == ["desk top", "in the air", "floor[0,0]", "floor[1,0]", "floor[2,0]", "floor[0,1]", "floor[1,1]", "floor[2,1]"]
     for r in rows[1:]:
-        d, i, t = map(float, r[7:])
-        assert all(math.isfinite(x) for x in (d, i, t))
-        assert d >= 0 and i >= 0 and t == pytest.approx(d + i, rel=1e-12)
+        d, i, t, e = map(float, r[7:])
+        assert all(math.isfinite(x) for x in (d, i, t, e))
+        assert d >= 0 and i >= 0 and e >= 0 and t == pytest.approx(d + i, rel=1e-12)
         # shortest round trip: the text reads back to the same float and is repr's own form
         assert r[9] == repr(float(r[9]))
     summary = json.loads(out_json.read_text())

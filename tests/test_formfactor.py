@@ -634,6 +634,7 @@ def test_one_operator_type(rng):
 
 def test_make_operator_takes_arrays_and_mesh_operator_a_mesh():
     from nishita_jax.geometry import box_polyhedron
+    from nishita_jax.linear import linear_operator_near
     from nishita_jax.mesh import build_mesh
     from nishita_jax.scene import Scene, Surface
 
@@ -644,6 +645,8 @@ def test_make_operator_takes_arrays_and_mesh_operator_a_mesh():
     poly, count, owner = nfm.mesh_cells(mesh)
     pos = nfm.mesh_positions(mesh)
     nf = near_field(pos, mesh.normals, mesh.area, poly, count, mesh.cell_size, vis, cell_owner=owner)
+    # a mesh's operator also has the linear radiosity of its near field (the arrays carry no grid)
+    nf = linear_operator_near(mesh, nf, length_scale=nfm.length_scale_of(pos, poly))
     with pytest.raises(ArgumentError, match="mesh_operator"):
         make_operator(mesh, mesh.normals, mesh.area, vis, nf)
     by_arrays = make_operator(pos, mesh.normals, mesh.area, vis, nf, kind="dense")
