@@ -95,7 +95,7 @@ def padded_edges(
 
 
 def clip_halfspace(
-    poly: Float[NDArray, "N m 3"], count: Int[NDArray, " N"], plane: Float[NDArray, "N 4"]
+    poly: Float[NDArray, "N m 3"], count: Int[NDArray, " N"], plane: Float[NDArray, "N 4"] | Float[NDArray, " 4"]
 ) -> tuple[Float[NDArray, "N m+1 3"], Int[NDArray, " N"]]:
     """Keep the part of each convex polygon where plane[:3] . x + plane[3] <= 0.
 
@@ -117,7 +117,7 @@ def clip_halfspace(
 
 
 def clip_halfplane(
-    poly: Float[NDArray, "N m 2"], count: Int[NDArray, " N"], line: Float[NDArray, "N 3"]
+    poly: Float[NDArray, "N m 2"], count: Int[NDArray, " N"], line: Float[NDArray, "N 3"] | Float[NDArray, " 3"]
 ) -> tuple[Float[NDArray, "N m+1 2"], Int[NDArray, " N"]]:
     """The 2-D `clip_halfspace`: keep the part of each polygon where line[0] x + line[1] y + line[2] <= 0.
 
@@ -204,7 +204,7 @@ def clip_by_values(
 
 
 def clip_halfspaces(
-    poly: Float[NDArray, "N m 3"], count: Int[NDArray, " N"], planes: Float[NDArray, "N P 4"]
+    poly: Float[NDArray, "N m 3"], count: Int[NDArray, " N"], planes: Float[NDArray, "N P 4"] | Float[NDArray, "P 4"]
 ) -> tuple[Float[NDArray, "N m+P 3"], Int[NDArray, " N"]]:
     """Clip each polygon against P planes in turn (keep F <= 0 for all of them)."""
     planes = np.asarray(planes, dtype=np.float64)

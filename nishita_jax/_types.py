@@ -5,9 +5,16 @@ Annotations document; they are checked at run time in the tests only.
 
 from __future__ import annotations
 
+from typing import Union
+
 import numpy as np
+import numpy.typing as npt
 from jaxtyping import Array, Bool, Float, Int
 
-__all__ = ["Array", "Bool", "Float", "Int", "NDArray"]
+__all__ = ["Array", "ArrayLike", "Bool", "Float", "Int", "NDArray"]
 
 NDArray = np.ndarray
+
+# numpy's ArrayLike leaves Python's bool, int and float to the numeric tower
+# (a float passes where complex is written), which beartype does not apply
+ArrayLike = Union[npt.ArrayLike, bool, int, float]

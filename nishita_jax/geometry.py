@@ -24,7 +24,7 @@ import numpy as np
 
 from ._polyclip import clip_by_values
 from ._tolerance import TOL
-from ._types import Bool, Float, Int, NDArray
+from ._types import ArrayLike, Bool, Float, Int, NDArray
 from .errors import GeometryError
 
 __all__ = [
@@ -69,7 +69,7 @@ class ConvexPolyhedron:
 
     @classmethod
     def from_faces(
-        cls, vertices: Float[NDArray, "V 3"], faces: Sequence[Sequence[int]]
+        cls, vertices: Float[NDArray, "V 3"], faces: Sequence[ArrayLike]
     ) -> "ConvexPolyhedron":
         vertices = np.asarray(vertices, dtype=np.float64)
         faces = tuple(np.asarray(f, dtype=np.int64) for f in faces)
@@ -100,7 +100,7 @@ class ConvexPolyhedron:
     def centroid(self) -> Float[NDArray, " 3"]:
         return self.vertices.mean(axis=0)
 
-    def face_polygon(self, k: int) -> Float[NDArray, "m 3"]:
+    def face_polygon(self, k: int | np.integer) -> Float[NDArray, "m 3"]:
         return self.vertices[self.faces[k]]
 
     def face_areas(self) -> Float[NDArray, " F"]:
@@ -147,7 +147,7 @@ class ConvexPolyhedron:
             return None
 
 
-def box_polyhedron(lo: Float[NDArray, " 3"], hi: Float[NDArray, " 3"]) -> ConvexPolyhedron:
+def box_polyhedron(lo: ArrayLike, hi: ArrayLike) -> ConvexPolyhedron:
     """An axis-aligned box; faces in the order of `BOX_FACE_KEYS`."""
     lo = np.asarray(lo, dtype=np.float64)
     hi = np.asarray(hi, dtype=np.float64)

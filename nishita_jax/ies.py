@@ -43,7 +43,7 @@ import os
 import numpy as np
 
 from ._tolerance import TOL
-from ._types import Float, NDArray
+from ._types import ArrayLike, Float, NDArray
 from .errors import IESError
 
 __all__ = [
@@ -106,7 +106,7 @@ class Photometry:
             return "bilateral-90"
         return {90.0: "quadrant", 180.0: "bilateral", 360.0: "none"}[float(h[-1])]
 
-    def _table_phi(self, phi: NDArray) -> NDArray:
+    def _table_phi(self, phi: NDArray) -> NDArray | np.floating:
         phi = np.mod(phi, 360.0)
         sym = self.symmetry
         if sym == "quadrant":
@@ -118,7 +118,7 @@ class Photometry:
             phi = np.where(phi < 90.0, 180.0 - phi, np.where(phi > 270.0, 540.0 - phi, phi))
         return phi
 
-    def candela(self, gamma_deg: Float[NDArray, "..."], phi_deg: Float[NDArray, "..."]) -> Float[NDArray, "..."]:
+    def candela(self, gamma_deg: ArrayLike, phi_deg: ArrayLike) -> Float[NDArray, "..."]:
         """Table intensity (cd, without `factor`) at vertical gamma, horizontal phi (degrees).
 
         Bilinear in (gamma, phi); 0 for gamma outside the table's range.
@@ -163,7 +163,7 @@ class Photometry:
         return float(wh @ self.table @ wv)
 
 
-def _bracket(grid: NDArray, x: NDArray) -> tuple[NDArray, NDArray]:
+def _bracket(grid: NDArray, x: NDArray | np.floating) -> tuple[NDArray | np.integer, NDArray | np.floating]:
     """Index i and weight w with x = (1 - w) grid[i] + w grid[i + 1], clamped to the grid."""
     if len(grid) == 1:
         return np.zeros(x.shape, dtype=np.int64), np.zeros(x.shape)
@@ -309,7 +309,7 @@ def load_ies(path: str | os.PathLike) -> Photometry:
     return parse_ies(text, source=os.fspath(path))
 
 
-def c0_across_aim(aim: Float[NDArray, " 3"], c0: Float[NDArray, " 3"]) -> Float[NDArray, " 3"] | None:
+def c0_across_aim(aim: ArrayLike, c0: ArrayLike) -> Float[NDArray, " 3"] | None:
     """The part of c0 across the unit vector `aim`, or None where c0 is not finite or is parallel to it.
 
     Parallel: the part across is no longer than `TOL.c0_parallel` times |c0|.
@@ -323,7 +323,7 @@ def c0_across_aim(aim: Float[NDArray, " 3"], c0: Float[NDArray, " 3"]) -> Float[
     return x
 
 
-def _frame(aim: NDArray, c0: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+def _frame(aim: ArrayLike, c0: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
     aim = np.asarray(aim, dtype=np.float64)
     la = np.linalg.norm(aim)
     if not (np.all(np.isfinite(aim)) and la > 0.0):
@@ -337,7 +337,7 @@ def _frame(aim: NDArray, c0: NDArray) -> tuple[NDArray, NDArray, NDArray]:
 
 
 def ies_angles(
-    aim: Float[NDArray, " 3"], c0: Float[NDArray, " 3"], directions: Float[NDArray, "N 3"]
+    aim: ArrayLike, c0: ArrayLike, directions: Float[NDArray, "N 3"]
 ) -> tuple[Float[NDArray, " N"], Float[NDArray, " N"]]:
     """(gamma, phi) in degrees of each direction (need not be unit) in the luminaire's frame.
 
@@ -353,8 +353,8 @@ def ies_angles(
 
 def ies_candela_toward(
     photometry: Photometry,
-    aim: Float[NDArray, " 3"],
-    c0: Float[NDArray, " 3"],
+    aim: ArrayLike,
+    c0: ArrayLike,
     scale: float,
     position: Float[NDArray, " 3"],
     points: Float[NDArray, "N 3"],

@@ -36,11 +36,10 @@ import os
 import time
 
 import numpy as np
-from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
 from ._tolerance import TOL
-from ._types import Bool, Float, Int, NDArray
+from ._types import ArrayLike, Bool, Float, Int, NDArray
 from .direct import polygon_illuminance_padded
 from .errors import ArgumentError
 from .mesh import Mesh

@@ -32,7 +32,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 import time
-from typing import Callable, Protocol, Sequence
+from typing import Callable, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -206,6 +206,7 @@ def _show_progress(progress: bool | None) -> bool:
     return bool(progress)
 
 
+@runtime_checkable
 class MeshLookup(Protocol):
     """What the indirect lookup reads of a mesh (`nishita_jax.mesh` provides it; tests pass their own)."""
 

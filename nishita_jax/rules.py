@@ -24,7 +24,7 @@ Both raise `SceneError`.
 from __future__ import annotations
 
 import numbers
-from typing import Callable, Mapping, Protocol, Sequence
+from typing import Callable, Mapping, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
@@ -200,6 +200,7 @@ Rule = Callable[[object, str, FieldError, Mapping[str, object]], object]
 tube's end against its start)."""
 
 
+@runtime_checkable
 class LightTable(Protocol):
     """What a light's reader needs of its ``[[light]]`` table (`nishita_jax.scenefile` provides it).
 

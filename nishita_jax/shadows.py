@@ -101,8 +101,8 @@ class ShadowVolumes:
     """
 
     occluders: tuple[ConvexPolyhedron | None, ...]
-    umbra: tuple[Float[NDArray, "P 4"], ...]
-    penumbra: tuple[Float[NDArray, "P 4"], ...]
+    umbra: tuple[Float[NDArray, "_P 4"], ...]
+    penumbra: tuple[Float[NDArray, "_P 4"], ...]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Literal, Mapping, Protocol, Union
+from typing import Literal, Mapping, Protocol, Union, runtime_checkable
 
 import numpy as np
 
@@ -75,6 +75,7 @@ def plain(x: object, *, nonfinite: Literal["refuse", "null"] = "refuse") -> JSON
     raise InternalError(f"a {type(x).__name__} was about to be written as JSON; this is a bug, please report it")
 
 
+@runtime_checkable
 class HasSummary(Protocol):
     """A stage's typed statistics: its `summary` is the dict of the stage's JSON keys."""
 

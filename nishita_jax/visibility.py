@@ -46,12 +46,11 @@ import time
 from typing import Sequence
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from ._culling import all_culled, behind_codes, outcodes
 from ._embree import HAVE_EMBREE, EndsOf, Frame, SegmentEnds, build_frame, classify_ends, float32_verdicts
 from ._tolerance import TOL
-from ._types import Bool, Float, Int, NDArray
+from ._types import ArrayLike, Bool, Float, Int, NDArray
 from .errors import ArgumentError
 from .geometry import ConvexPolyhedron
 

@@ -1,6 +1,22 @@
 """Independent references used by the tests: quadrature and Monte Carlo, written here
 and sharing no code with the package beyond the data types."""
 
+import contextlib as _contextlib
+
+import jaxtyping as _jaxtyping
+
+
+@_contextlib.contextmanager
+def unchecked():
+    """Calls made without the annotation checks of tests/conftest.py: for the tests of the
+    package's own refusal of a bad value, which is what a user (who runs no hook) sees."""
+    was = _jaxtyping.config.jaxtyping_disable
+    _jaxtyping.config.update("jaxtyping_disable", True)
+    try:
+        yield
+    finally:
+        _jaxtyping.config.update("jaxtyping_disable", was)
+
 
 # ---------------------------------------------------------------------------
 # formfactor / solve: small rectangle meshes written independently of

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from helpers import unchecked
 
 from nishita_jax.geometry import (
     ConvexPolyhedron,
@@ -212,7 +213,7 @@ def test_clip_by_values_refuses_shapes_that_do_not_fit():
     from nishita_jax._polyclip import clip_by_values
     from nishita_jax.errors import ArgumentError
 
-    with pytest.raises(ArgumentError, match="do not fit"):
+    with unchecked(), pytest.raises(ArgumentError, match="do not fit"):
         clip_by_values(np.zeros((2, 4, 2)), np.array([4, 4]), np.zeros((2, 3)))
 
 

@@ -12,6 +12,7 @@ import os
 
 import numpy as np
 import pytest
+from helpers import unchecked
 
 import nishita_jax
 import nishita_jax.scene
@@ -261,7 +262,7 @@ def test_the_light_names_stay_where_they_were():
 
 def test_direct_illuminance_refuses_what_is_not_a_light(rng):
     p, n = _receivers(rng, 3)
-    with pytest.raises(ArgumentError, match="light 1 is a dict, not a scene light"):
+    with unchecked(), pytest.raises(ArgumentError, match="light 1 is a dict, not a scene light"):
         direct_illuminance(p, n, [LIGHTS["point"], LIGHTS["point"].to_dict()], [], length_scale=SCALE)
 
 
