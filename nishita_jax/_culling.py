@@ -15,7 +15,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ._types import Bool, Float, Int, NDArray
+from ._types import Bool, Float, Int, NDArray, UInt
 from .geometry import ConvexPolyhedron
 
 __all__ = ["outcodes", "behind_codes", "all_culled"]
@@ -27,7 +27,7 @@ _LOW7 = np.uint64(0x7F7F7F7F7F7F7F7F)
 _HIGH = np.uint64(0x8080808080808080)
 
 
-def outcodes(bounds: Float[NDArray, "P 2 3"], points: Float[NDArray, "m 3"]) -> Int[NDArray, "m W"]:
+def outcodes(bounds: Float[NDArray, "P 2 3"], points: Float[NDArray, "m 3"]) -> UInt[NDArray, "m W"]:
     """(m, ceil(P/8)) uint64: per point and solid, 6 bits, which side of each of the solid's
     slab planes it lies on.  Solid k occupies byte k % 8 of word k // 8; unused bytes
     are all ones (always culled)."""
@@ -47,7 +47,7 @@ def outcodes(bounds: Float[NDArray, "P 2 3"], points: Float[NDArray, "m 3"]) -> 
 
 def behind_codes(
     polyhedra: Sequence[ConvexPolyhedron], points: Float[NDArray, "m 3"], normals: Float[NDArray, "m 3"], on_occluder: float
-) -> Int[NDArray, "m W"]:
+) -> UInt[NDArray, "m W"]:
     """(m, ceil(P/8)) uint64: per point and solid, bit 6 of the solid's byte, the solid lies
     behind the point's tangent plane (no vertex more than on_occluder, a length, in front of it)."""
     nw = (len(polyhedra) + 7) // 8
@@ -61,7 +61,7 @@ def behind_codes(
 
 
 def all_culled(
-    codes_i: Int[NDArray, "t W"], codes_j: Int[NDArray, "m W"], behind_i: Int[NDArray, "t W"] | None, behind_j: Int[NDArray, "m W"]
+    codes_i: UInt[NDArray, "t W"], codes_j: UInt[NDArray, "m W"], behind_i: UInt[NDArray, "t W"] | None, behind_j: UInt[NDArray, "m W"]
 ) -> Bool[NDArray, "t m"]:
     """(t, m) bool: every solid is culled for the pair (i, j), i.e. every solid's byte of
     (code_i & code_j) | behind_i | behind_j is non-zero."""

@@ -111,7 +111,7 @@ def _offset_triangles(poly: ConvexPolyhedron, offset: float) -> Float[NDArray, "
     return pts[hull.simplices] * size + centre
 
 
-def _embree_scene(tris: list[Float[NDArray, "T 3 3"]], centre: Float[NDArray, " 3"]) -> EmbreeScene | None:
+def _embree_scene(tris: list[Float[NDArray, "_T 3 3"]], centre: Float[NDArray, " 3"]) -> EmbreeScene | None:
     if not tris:
         return None
     t = np.concatenate(tris)

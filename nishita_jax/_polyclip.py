@@ -57,7 +57,7 @@ def _check(poly: NDArray, count: NDArray, dim: int = 3) -> tuple[NDArray, NDArra
 
 
 def pad_polygons(
-    polygons: list[Float[NDArray, "m_k d"]], slots: int | None = None
+    polygons: list[Float[NDArray, "_m d"]], slots: int | None = None
 ) -> tuple[Float[NDArray, "N m d"], Int[NDArray, " N"]]:
     """Stack polygons of different lengths (all (m_k, 3), or all (m_k, 2)) into the padded form."""
     m = max([len(p) for p in polygons] + [0]) if slots is None else int(slots)

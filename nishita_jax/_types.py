@@ -9,9 +9,9 @@ from typing import Union
 
 import numpy as np
 import numpy.typing as npt
-from jaxtyping import Array, Bool, Float, Int
+from jaxtyping import Array, Bool, Float, Int, UInt
 
-__all__ = ["Array", "ArrayLike", "Bool", "Float", "Int", "NDArray"]
+__all__ = ["Array", "ArrayLike", "Bool", "Float", "Int", "NDArray", "UInt"]
 
 NDArray = np.ndarray
 

@@ -51,11 +51,13 @@ rewritten as (beta - sin beta)/2 + sin^2(psi/2) sin(beta) with psi = pi -
 
 from __future__ import annotations
 
+from typing import Sequence
+
 import numpy as np
 
 from ._polyclip import clip_halfspace, padded_edges, polygon_normal_batch
 from ._tolerance import TOL
-from ._types import Float, Int, NDArray
+from ._types import ArrayLike, Float, Int, NDArray
 from .errors import ArgumentError, GeometryError
 from .geometry import ConvexPolyhedron, polygon_normal
 
@@ -69,7 +71,7 @@ __all__ = [
 ]
 
 
-def _points_normals(points: NDArray, normals: NDArray) -> tuple[NDArray, NDArray]:
+def _points_normals(points: ArrayLike, normals: ArrayLike) -> tuple[Float[NDArray, "N 3"], Float[NDArray, "N 3"]]:
     points = np.asarray(points, dtype=np.float64)
     normals = np.asarray(normals, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3:
@@ -242,7 +244,7 @@ def polyhedron_illuminance(
 def point_illuminance(
     points: Float[NDArray, "N 3"],
     normals: Float[NDArray, "N 3"],
-    position: Float[NDArray, " 3"],
+    position: Float[NDArray, " 3"] | Sequence[float],
     intensity: float | Float[NDArray, " N"],
 ) -> Float[NDArray, " N"]:
     """E = I cos(theta) / r^2 from a point source at `position`; I (cd) toward each point.
@@ -272,10 +274,10 @@ def _beta_minus_sin(beta: NDArray) -> NDArray:
 
 
 def segment_illuminance(
-    points: Float[NDArray, "N 3"],
-    normals: Float[NDArray, "N 3"],
-    start: Float[NDArray, " 3"],
-    end: Float[NDArray, " 3"],
+    points: Float[NDArray, "N 3"] | Sequence[Sequence[float]],
+    normals: Float[NDArray, "N 3"] | Sequence[Sequence[float]],
+    start: Float[NDArray, " 3"] | Sequence[float],
+    end: Float[NDArray, " 3"] | Sequence[float],
     intensity: float,
     t0: Float[NDArray, "N K"] | None = None,
     t1: Float[NDArray, "N K"] | None = None,

@@ -66,7 +66,7 @@ import jax.numpy as jnp
 import numpy as np
 from numpy.typing import DTypeLike
 
-from ._types import Array, Float, Int, NDArray
+from ._types import Array, Float, Int, NDArray, UInt
 from .errors import ArgumentError
 from .mesh import Mesh
 from .precision import check_float
@@ -133,7 +133,7 @@ def pair_factors(rows: Rows, cols: Cols) -> Float[Array, "t n"]:
     return jnp.where(ok, ci * cj * aj / (jnp.pi * safe * safe), 0.0)
 
 
-def _unpack_bits(bits: Int[Array, "t nb"], bitorder: str) -> Int[Array, "t 8nb"]:
+def _unpack_bits(bits: UInt[Array, "t nb"], bitorder: str) -> UInt[Array, "t 8*nb"]:
     """(t, nb) uint8 -> (t, 8 nb) uint8 of 0/1, as np.unpackbits(axis=1)."""
     shifts = jnp.arange(8, dtype=jnp.uint8)
     if bitorder == "big":
@@ -268,7 +268,7 @@ class DenseFormFactors(AbstractFormFactors):
 class _TiledArrays(eqx.Module):
     rows: Rows  # 7 padded (n_pad,) arrays: x y z nx ny nz r2min
     cols: Cols  # 8 padded (n_pad,) arrays: x y z nx ny nz area r2min
-    bits: Int[Array, "n_pad nb"] | None  # uint8 (n_pad, n_pad/8), None when all visible
+    bits: UInt[Array, "n_pad nb"] | None  # uint8 (n_pad, n_pad/8), None when all visible
     near_rows: Int[Array, " m"]
     near_cols: Int[Array, " m"]
     near_corr: Float[Array, " m"]
@@ -409,7 +409,7 @@ def _tile_rows(tile: int | None, n: int, itemsize: int) -> int:
 
 
 @partial(jax.jit, static_argnames=("bitorder", "all_visible", "n", "cap"))
-def _dense_matrix(rows: Rows, cols: Cols, bits: Int[Array, "n nb"] | None, near_rows: Int[Array, " m"],
+def _dense_matrix(rows: Rows, cols: Cols, bits: UInt[Array, "n nb"] | None, near_rows: Int[Array, " m"],
                   near_cols: Int[Array, " m"], near_corr: Float[Array, " m"], *, bitorder: str, all_visible: bool,
                   n: int, cap: bool) -> tuple[Float[Array, "n n"], Float[Array, " n"]]:
     g = pair_factors(rows, cols)

@@ -116,13 +116,13 @@ class ConvexPolyhedron:
             )
         )
 
-    def translated(self, offset: Float[NDArray, " 3"]) -> "ConvexPolyhedron":
+    def translated(self, offset: Float[NDArray, " 3"] | Sequence[float]) -> "ConvexPolyhedron":
         offset = np.asarray(offset, dtype=np.float64)
         planes = self.planes.copy()
         planes[:, 3] -= planes[:, :3] @ offset
         return dataclasses.replace(self, vertices=self.vertices + offset, planes=planes)
 
-    def transformed(self, rotation: Float[NDArray, "3 3"], offset: Float[NDArray, " 3"], scale: float = 1.0) -> "ConvexPolyhedron":
+    def transformed(self, rotation: Float[NDArray, "3 3"] | Sequence[Sequence[float]], offset: Float[NDArray, " 3"] | Sequence[float], scale: float = 1.0) -> "ConvexPolyhedron":
         """x -> scale * R x + offset, R a proper rotation."""
         rotation = np.asarray(rotation, dtype=np.float64)
         vertices = scale * self.vertices @ rotation.T + np.asarray(offset, dtype=np.float64)
@@ -147,7 +147,7 @@ class ConvexPolyhedron:
             return None
 
 
-def box_polyhedron(lo: ArrayLike, hi: ArrayLike) -> ConvexPolyhedron:
+def box_polyhedron(lo: Float[NDArray, " 3"] | Sequence[float], hi: Float[NDArray, " 3"] | Sequence[float]) -> ConvexPolyhedron:
     """An axis-aligned box; faces in the order of `BOX_FACE_KEYS`."""
     lo = np.asarray(lo, dtype=np.float64)
     hi = np.asarray(hi, dtype=np.float64)

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from typing import Sequence
 
 import numpy as np
 
@@ -309,7 +310,7 @@ def load_ies(path: str | os.PathLike) -> Photometry:
     return parse_ies(text, source=os.fspath(path))
 
 
-def c0_across_aim(aim: ArrayLike, c0: ArrayLike) -> Float[NDArray, " 3"] | None:
+def c0_across_aim(aim: Float[NDArray, " 3"] | Sequence[float], c0: Float[NDArray, " 3"] | Sequence[float]) -> Float[NDArray, " 3"] | None:
     """The part of c0 across the unit vector `aim`, or None where c0 is not finite or is parallel to it.
 
     Parallel: the part across is no longer than `TOL.c0_parallel` times |c0|.
@@ -323,7 +324,7 @@ def c0_across_aim(aim: ArrayLike, c0: ArrayLike) -> Float[NDArray, " 3"] | None:
     return x
 
 
-def _frame(aim: ArrayLike, c0: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
+def _frame(aim: Float[NDArray, " 3"] | Sequence[float], c0: Float[NDArray, " 3"] | Sequence[float]) -> tuple[NDArray, NDArray, NDArray]:
     aim = np.asarray(aim, dtype=np.float64)
     la = np.linalg.norm(aim)
     if not (np.all(np.isfinite(aim)) and la > 0.0):
@@ -337,7 +338,7 @@ def _frame(aim: ArrayLike, c0: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
 
 
 def ies_angles(
-    aim: ArrayLike, c0: ArrayLike, directions: Float[NDArray, "N 3"]
+    aim: Float[NDArray, " 3"] | Sequence[float], c0: Float[NDArray, " 3"] | Sequence[float], directions: Float[NDArray, "N 3"]
 ) -> tuple[Float[NDArray, " N"], Float[NDArray, " N"]]:
     """(gamma, phi) in degrees of each direction (need not be unit) in the luminaire's frame.
 
@@ -353,8 +354,8 @@ def ies_angles(
 
 def ies_candela_toward(
     photometry: Photometry,
-    aim: ArrayLike,
-    c0: ArrayLike,
+    aim: Float[NDArray, " 3"] | Sequence[float],
+    c0: Float[NDArray, " 3"] | Sequence[float],
     scale: float,
     position: Float[NDArray, " 3"],
     points: Float[NDArray, "N 3"],

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Literal, Mapping, Protocol, Union, runtime_checkable
+from typing import TYPE_CHECKING, Literal, Mapping, Protocol, Union, runtime_checkable
 
 import numpy as np
 
@@ -44,7 +44,12 @@ from .errors import InternalError
 
 __all__ = ["JSONValue", "plain", "HasSummary", "stage_summary", "TargetCounts", "WarmStartStats", "Skipped"]
 
-JSONValue = Union[None, bool, int, float, str, list["JSONValue"], dict[str, "JSONValue"]]
+if TYPE_CHECKING:
+    JSONValue = Union[None, bool, int, float, str, list["JSONValue"], dict[str, "JSONValue"]]
+else:
+    # a run-time checker resolves "JSONValue" in the module of the function it
+    # checks, not here: below the top level it sees plain lists and dicts
+    JSONValue = Union[None, bool, int, float, str, list, dict]
 
 
 def plain(x: object, *, nonfinite: Literal["refuse", "null"] = "refuse") -> JSONValue:

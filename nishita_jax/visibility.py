@@ -50,7 +50,7 @@ import numpy as np
 from ._culling import all_culled, behind_codes, outcodes
 from ._embree import HAVE_EMBREE, EndsOf, Frame, SegmentEnds, build_frame, classify_ends, float32_verdicts
 from ._tolerance import TOL
-from ._types import ArrayLike, Bool, Float, Int, NDArray
+from ._types import ArrayLike, Bool, Float, Int, NDArray, UInt
 from .errors import ArgumentError
 from .geometry import ConvexPolyhedron
 
@@ -316,7 +316,7 @@ class PackedVisibility:
     """
 
     n: int
-    bits: Int[NDArray, "n nb"] | None
+    bits: UInt[NDArray, "n nb"] | None
     all_visible: bool
     pairs_total: int
     pairs_facing: int | None

@@ -12,6 +12,7 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import unchecked
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -441,19 +442,19 @@ def test_short_and_degenerate_segments(use_embree):
 def test_bad_input_is_refused(rng):
     occ = Occluders([DESK])
     p = rng.random((5, 3))
-    with pytest.raises(ArgumentError, match="shape"):
+    with unchecked(), pytest.raises(ArgumentError, match="shape"):
         segments_visible(occ, p[:, :2], p, length_scale=1.0)
-    with pytest.raises(ArgumentError, match="rows"):
+    with unchecked(), pytest.raises(ArgumentError, match="rows"):
         segments_visible(occ, p, p[:4], length_scale=1.0)
-    with pytest.raises(ArgumentError, match="NaN"):
+    with unchecked(), pytest.raises(ArgumentError, match="NaN"):
         segments_visible(occ, np.where(p > 0.5, np.nan, p), p, length_scale=1.0)
-    with pytest.raises(ArgumentError, match="length_scale"):
+    with unchecked(), pytest.raises(ArgumentError, match="length_scale"):
         visibility_matrix(occ, p, p, length_scale=0.0)
-    with pytest.raises(ArgumentError, match="zero-length"):
+    with unchecked(), pytest.raises(ArgumentError, match="zero-length"):
         visibility_matrix(occ, p, np.zeros((5, 3)), length_scale=1.0)
-    with pytest.raises(ArgumentError, match="tile"):
+    with unchecked(), pytest.raises(ArgumentError, match="tile"):
         visibility_matrix(occ, p, p, length_scale=1.0, tile=0)
-    with pytest.raises(ArgumentError, match="ConvexPolyhedron"):
+    with unchecked(), pytest.raises(ArgumentError, match="ConvexPolyhedron"):
         Occluders([np.zeros((4, 3))])
     assert issubclass(ArgumentError, ValueError)
 
