@@ -43,7 +43,7 @@ import jax.numpy as jnp
 import lineax as lx
 
 from ._tolerance import TOL
-from ._types import Array, Bool, Float, Int
+from ._types import AnyArray, Array, Bool, Float, Int
 from .errors import ArgumentError
 from .formfactor import AbstractFormFactors, DenseFormFactors
 
@@ -320,13 +320,13 @@ def _solve(
 
 def solve_interreflection(
     operator: AbstractFormFactors,
-    rho: Float[Array, " n"],
-    E0: Float[Array, " n"],
+    rho: Float[AnyArray, " n"],
+    E0: Float[AnyArray, " n"],
     *,
     method: Series | LinearSolve = Series(),
     return_bounces: bool = False,
     throw: bool = True,
-    guess: Float[Array, " n"] | None = None,
+    guess: Float[AnyArray, " n"] | None = None,
 ) -> InterreflectionSolution:
     """Total illuminance E = E0 + indirect at the mesh points.
 

@@ -22,6 +22,7 @@ import os
 
 import numpy as np
 import pytest
+from helpers import unchecked
 import shapely
 from hypothesis import given, settings, strategies as st
 from scipy.spatial import ConvexHull
@@ -614,25 +615,25 @@ def test_bad_arguments():
     nrm = np.tile(UP, (3, 1))
     lamp = [AreaLight(LAMP, 1.0)]
     desk = [box_polyhedron(*DESK)]
-    with pytest.raises(ArgumentError, match="owner"):
+    with unchecked(), pytest.raises(ArgumentError, match="owner"):
         direct_illuminance(pts, nrm, lamp, desk, owner=np.array([0, 1, -1]), length_scale=1.0)
-    with pytest.raises(ArgumentError, match="owner"):
+    with unchecked(), pytest.raises(ArgumentError, match="owner"):
         direct_illuminance(pts, nrm, lamp, desk, owner=np.zeros(2, dtype=int), length_scale=1.0)
-    with pytest.raises(ArgumentError, match="owner"):
+    with unchecked(), pytest.raises(ArgumentError, match="owner"):
         direct_illuminance(pts, nrm, lamp, desk, owner=np.zeros(3), length_scale=1.0)
-    with pytest.raises(ArgumentError, match="length_scale"):
+    with unchecked(), pytest.raises(ArgumentError, match="length_scale"):
         direct_illuminance(pts, nrm, lamp, desk, length_scale=0.0)
-    with pytest.raises(ArgumentError, match="length_scale"):
+    with unchecked(), pytest.raises(ArgumentError, match="length_scale"):
         direct_illuminance(pts, nrm, lamp, desk, length_scale=float("nan"))
-    with pytest.raises(ArgumentError, match="normals"):
+    with unchecked(), pytest.raises(ArgumentError, match="normals"):
         direct_illuminance(pts, nrm[:2], lamp, desk, length_scale=1.0)
-    with pytest.raises(ArgumentError, match="zero length"):
+    with unchecked(), pytest.raises(ArgumentError, match="zero length"):
         direct_illuminance(pts, np.zeros((3, 3)), lamp, desk, length_scale=1.0)
-    with pytest.raises(ArgumentError, match="finite"):
+    with unchecked(), pytest.raises(ArgumentError, match="finite"):
         direct_illuminance(np.full((3, 3), np.nan), nrm, lamp, desk, length_scale=1.0)
-    with pytest.raises(ArgumentError, match="light 0"):
+    with unchecked(), pytest.raises(ArgumentError, match="light 0"):
         direct_illuminance(pts, nrm, ["lamp"], desk, length_scale=1.0)
-    with pytest.raises(ArgumentError, match="occluder 0"):
+    with unchecked(), pytest.raises(ArgumentError, match="occluder 0"):
         direct_illuminance(pts, nrm, lamp, [DESK], length_scale=1.0)
     assert issubclass(ArgumentError, ValueError)
 

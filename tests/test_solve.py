@@ -5,7 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import FormfactorVisibility, formfactor_box_room, formfactor_furnished_room
+from helpers import formfactor_box_room, formfactor_furnished_room, FormfactorVisibility, unchecked
 
 from nishita_jax.errors import ArgumentError
 from nishita_jax import solve as solve_mod
@@ -256,18 +256,18 @@ def test_float32_against_float64_on_a_2000_point_room():
 
 
 def test_option_checks():
-    with pytest.raises(ArgumentError, match="bounces"):
+    with unchecked(), pytest.raises(ArgumentError, match="bounces"):
         Series(bounces=-1)
-    with pytest.raises(ArgumentError, match="max_bounces"):
+    with unchecked(), pytest.raises(ArgumentError, match="max_bounces"):
         Series(max_bounces=0)
-    with pytest.raises(ArgumentError, match="rtol"):
+    with unchecked(), pytest.raises(ArgumentError, match="rtol"):
         Series(rtol=0.0)
-    with pytest.raises(ArgumentError, match="rtol"):
+    with unchecked(), pytest.raises(ArgumentError, match="rtol"):
         LinearSolve(rtol=2.0)
     op = _op_from_matrix(np.zeros((4, 4)))
-    with pytest.raises(ArgumentError, match="rho must have shape"):
+    with unchecked(), pytest.raises(ArgumentError, match="rho must have shape"):
         solve_interreflection(op, np.zeros(3), np.zeros(4))
-    with pytest.raises(ArgumentError, match="method"):
+    with unchecked(), pytest.raises(ArgumentError, match="method"):
         solve_interreflection(op, np.zeros(4), np.zeros(4), method="series")
     assert issubclass(ArgumentError, ValueError)
     assert RESULTS[RESULTS.successful] == ""
