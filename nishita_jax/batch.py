@@ -118,7 +118,7 @@ def reflectance_matrix(prepared: Prepared, reflectances: Reflectances) -> Float[
     return rho
 
 
-def _light_matrix(light_scales: Float[NDArray, "B L"] | Float[NDArray, " L"] | None, batch: int, n_lights: int
+def _light_matrix(light_scales: Float[NDArray, "B L"] | Float[NDArray, " L"] | Sequence[float] | None, batch: int, n_lights: int
                   ) -> Float[NDArray, "B L"]:
     if light_scales is None:
         return np.ones((batch, n_lights))
@@ -170,7 +170,7 @@ def _batched(arrays: ModelArrays, operator: AbstractFormFactors, rho: Float[Arra
 def solve_batch(
     prepared: Prepared,
     reflectances: Reflectances,
-    light_scales: Float[NDArray, "B L"] | Float[NDArray, " L"] | None = None,
+    light_scales: Float[NDArray, "B L"] | Float[NDArray, " L"] | Sequence[float] | None = None,
     *,
     method: Method | None = None,
     chunk: int | None = None,

@@ -66,7 +66,7 @@ import jax.numpy as jnp
 import numpy as np
 from numpy.typing import DTypeLike
 
-from ._types import Array, Float, Int, NDArray, UInt
+from ._types import AnyArray, Array, Float, Int, NDArray, UInt
 from .errors import ArgumentError
 from .mesh import Mesh
 from .precision import check_float
@@ -221,11 +221,11 @@ class AbstractFormFactors(eqx.Module):
         """What was built: `FormFactorStats.as_dict()`."""
 
     @abc.abstractmethod
-    def matvec(self, x: Float[Array, " n"]) -> Float[Array, " n"]:
+    def matvec(self, x: Float[AnyArray, " n"]) -> Float[Array, " n"]:
         """G @ x."""
 
     @abc.abstractmethod
-    def rmatvec(self, y: Float[Array, " n"]) -> Float[Array, " n"]:
+    def rmatvec(self, y: Float[AnyArray, " n"]) -> Float[Array, " n"]:
         """G.T @ y."""
 
     @abc.abstractmethod
@@ -255,10 +255,10 @@ class DenseFormFactors(AbstractFormFactors):
     def dtype(self) -> np.dtype:
         return self.matrix.dtype
 
-    def matvec(self, x: Float[Array, " n"]) -> Float[Array, " n"]:
+    def matvec(self, x: Float[AnyArray, " n"]) -> Float[Array, " n"]:
         return self.matrix @ x
 
-    def rmatvec(self, y: Float[Array, " n"]) -> Float[Array, " n"]:
+    def rmatvec(self, y: Float[AnyArray, " n"]) -> Float[Array, " n"]:
         return self.matrix.T @ y
 
     def row_sums(self) -> Float[Array, " n"]:
@@ -352,14 +352,14 @@ class TiledFormFactors(AbstractFormFactors):
     def dtype(self) -> np.dtype:
         return self.arrays.row_scale.dtype
 
-    def _pad(self, x: Float[Array, " n"]) -> Float[Array, " n_pad"]:
+    def _pad(self, x: Float[AnyArray, " n"]) -> Float[Array, " n_pad"]:
         n_pad = self.arrays.row_scale.shape[0]
         return jnp.zeros(n_pad, self.dtype).at[: self.n].set(x.astype(self.dtype))
 
-    def matvec(self, x: Float[Array, " n"]) -> Float[Array, " n"]:
+    def matvec(self, x: Float[AnyArray, " n"]) -> Float[Array, " n"]:
         return _tiled_forward(self.tile, self.bitorder, self.arrays, self._pad(x))[: self.n]
 
-    def rmatvec(self, y: Float[Array, " n"]) -> Float[Array, " n"]:
+    def rmatvec(self, y: Float[AnyArray, " n"]) -> Float[Array, " n"]:
         return _tiled_transpose(self.tile, self.bitorder, self.arrays, self._pad(y))[: self.n]
 
     def row_sums(self) -> Float[Array, " n"]:

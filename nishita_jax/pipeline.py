@@ -346,7 +346,7 @@ class Result:
         return out
 
 
-def evaluate(prepared: Prepared, reflectance: dict[str, float] | None = None, light_scale: Sequence[float] | None = None,
+def evaluate(prepared: Prepared, reflectance: dict[str, float] | None = None, light_scale: Float[NDArray, " L"] | Sequence[float] | None = None,
              method: Method | None = None) -> Result:
     """The interreflection at `reflectance` (materials not named keep the scene's) and `light_scale` (L,), default 1.
 

@@ -39,7 +39,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from ._types import Array, Float, Int
+from ._types import AnyArray, Array, Float, Int
 from .errors import ArgumentError
 from .formfactor import AbstractFormFactors, DenseFormFactors
 
@@ -56,10 +56,10 @@ class ReflectanceBasis(eqx.Module):
 
 def reflectance_basis(
     operator: AbstractFormFactors,
-    point_material: Int[Array, " n"],
-    direct_mesh: Float[Array, "L n"],
-    rho_materials: Float[Array, " M"],
-    light_scale: Float[Array, " L"] | None = None,
+    point_material: Int[AnyArray, " n"],
+    direct_mesh: Float[AnyArray, "L n"],
+    rho_materials: Float[AnyArray, " M"],
+    light_scale: Float[AnyArray, " L"] | None = None,
     *,
     bounces: int = 10,
     rtol: float = 1e-9,

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from helpers import fit_room_toml
+from helpers import fit_room_toml, unchecked
 from nishita_jax.errors import ArgumentError
 from nishita_jax import batch as B
 from nishita_jax import pipeline
@@ -120,13 +120,13 @@ def test_broadcast_light_scale(prepared):
     ],
 )
 def test_bad_batches_are_refused(prepared, reflectances, scales, match):
-    with pytest.raises(ArgumentError, match=match):
+    with unchecked(), pytest.raises(ArgumentError, match=match):
         B.solve_batch(prepared, reflectances, scales)
 
 
 @pytest.mark.parametrize("chunk", [0, 1.5, True])
 def test_bad_chunk_is_refused(prepared, chunk):
-    with pytest.raises(ArgumentError, match="chunk must be a positive integer"):
+    with unchecked(), pytest.raises(ArgumentError, match="chunk must be a positive integer"):
         B.solve_batch(prepared, [{}], chunk=chunk)
 
 

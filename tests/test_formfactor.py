@@ -17,6 +17,7 @@ from helpers import (
     formfactor_concat,
     formfactor_furnished_room,
     formfactor_rect_mesh,
+    unchecked,
 )
 from hypothesis import given, settings
 from scipy.spatial.transform import Rotation
@@ -644,7 +645,7 @@ def test_make_operator_takes_arrays_and_mesh_operator_a_mesh():
     poly, count, owner = nfm.mesh_cells(mesh)
     pos = nfm.mesh_positions(mesh)
     nf = near_field(pos, mesh.normals, mesh.area, poly, count, mesh.cell_size, vis, cell_owner=owner)
-    with pytest.raises(ArgumentError, match="mesh_operator"):
+    with unchecked(), pytest.raises(ArgumentError, match="mesh_operator"):
         make_operator(mesh, mesh.normals, mesh.area, vis, nf)
     by_arrays = make_operator(pos, mesh.normals, mesh.area, vis, nf, kind="dense")
     by_mesh = mesh_operator(mesh, vis, kind="dense")
@@ -670,10 +671,10 @@ def test_visibility_must_be_a_packed_visibility():
             self.n = n
 
     args = (m["positions"], m["normals"], m["area"], m["cell_polygons"], m["cell_counts"], m["cell_size"])
-    with pytest.raises(ArgumentError, match="PackedVisibility"):
+    with unchecked(), pytest.raises(ArgumentError, match="PackedVisibility"):
         near_field(*args, LooksLikeIt(n))
     nf = near_field(*args, PackedVisibility.all_ones(n))
-    with pytest.raises(ArgumentError, match="PackedVisibility"):
+    with unchecked(), pytest.raises(ArgumentError, match="PackedVisibility"):
         make_operator(m["positions"], m["normals"], m["area"], LooksLikeIt(n), nf)
-    with pytest.raises(ArgumentError, match="NearField"):
+    with unchecked(), pytest.raises(ArgumentError, match="NearField"):
         make_operator(m["positions"], m["normals"], m["area"], PackedVisibility.all_ones(n), None)

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from helpers import fit_room_toml
+from helpers import fit_room_toml, unchecked
 from nishita_jax.errors import ArgumentError
 from nishita_jax import pipeline
 from nishita_jax.formfactor import mesh_operator
@@ -113,7 +113,7 @@ def test_series_guess_is_checked_and_does_not_move_the_sum(cold):
     op = cold.operator
     rho = jnp.asarray(cold.reflectance_vector())[a.point_material]
     e0 = a.direct_mesh.sum(axis=0)
-    with pytest.raises(ValueError, match="guess must have shape"):
+    with unchecked(), pytest.raises(ValueError, match="guess must have shape"):
         solve_interreflection(op, rho, e0, guess=jnp.zeros(3))
     exact = np.asarray(solve_interreflection(op, rho, e0, method=LinearSolve()).total)
     tight = Series(rtol=1e-9)
