@@ -62,7 +62,7 @@ class ConvexPolyhedron:
     """
 
     vertices: Float[NDArray, "V 3"]
-    faces: tuple[Int[NDArray, " k"], ...]
+    faces: tuple[Int[NDArray, " _k"], ...]
     planes: Float[NDArray, "F 4"]
     edges: Int[NDArray, "E 2"]
     edge_faces: Int[NDArray, "E 2"]

@@ -36,7 +36,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ._types import Float, NDArray
+from ._types import ArrayLike, Float, NDArray
 from .errors import ArgumentError, UsageError
 from .outputs import replace_atomically
 
@@ -117,7 +117,7 @@ def colour_map(x: Float[NDArray, "..."]) -> Float[NDArray, "... 3"]:
     return (1.0 - f) * VIRIDIS[i] + f * VIRIDIS[i + 1]
 
 
-def srgb_encode(c: Float[NDArray, "..."]) -> Float[NDArray, "..."]:
+def srgb_encode(c: ArrayLike) -> Float[NDArray, "..."]:
     """Linear [0, 1] to the sRGB transfer curve (IEC 61966-2-1)."""
     c = np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0)
     return np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(np.maximum(c, 0.0031308), 1.0 / 2.4) - 0.055)
@@ -215,7 +215,7 @@ def auto_scale(arrays: Any, *, log: bool = True) -> tuple[float, float]:
     return vmin, vmax
 
 
-def _unit_position(e: NDArray, vmin: float, vmax: float, log: bool) -> NDArray:
+def _unit_position(e: NDArray | float, vmin: float, vmax: float, log: bool) -> NDArray | np.floating:
     if log:
         safe = np.where(e > 0.0, e, vmin)
         x = (np.log(safe) - np.log(vmin)) / (np.log(vmax) - np.log(vmin))

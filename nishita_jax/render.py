@@ -128,7 +128,7 @@ def _hit_reflectance(scene: Scene, hit: Hit, face_rho: NDArray) -> NDArray:
 
 
 def interpolate_indirect(
-    mesh: Mesh,
+    mesh: MeshOfLookup,
     values: Float[NDArray, " n"],
     global_face: Int[NDArray, " N"],
     points: Float[NDArray, "N 3"],
@@ -206,6 +206,10 @@ def _show_progress(progress: bool | None) -> bool:
     return bool(progress)
 
 
+#: a `Mesh` for the default lookup; for another `MeshLookup`, the mesh type it reads
+MeshOfLookup = object
+
+
 @runtime_checkable
 class MeshLookup(Protocol):
     """What the indirect lookup reads of a mesh (`nishita_jax.mesh` provides it; tests pass their own)."""
@@ -225,7 +229,7 @@ class _Light:
     """What the shading of a chunk of rays needs besides the rays (see `render`)."""
 
     scene: Scene
-    mesh: Mesh | None
+    mesh: MeshOfLookup | None
     indirect: Float[NDArray, " n"] | None
     unshadowed: Float[NDArray, " n"] | None
     direct_fn: DirectFn
@@ -251,7 +255,7 @@ class _Samples:
                    np.full(r, -1, dtype=np.int64), np.zeros(r))
 
 
-def _check_render(scene: Scene, mesh: Mesh | None, indirect_at_points: NDArray | None, view: str,
+def _check_render(scene: Scene, mesh: MeshOfLookup | None, indirect_at_points: NDArray | None, view: str,
                   indirect_unshadowed: NDArray | None) -> Camera:
     if view not in VIEWS:
         raise ArgumentError(f"view must be one of {', '.join(VIEWS)}; got {view!r}")
@@ -350,7 +354,7 @@ def _metadata(scene: Scene, camera: Camera, samples: int, view: str, scale: dict
 
 def render(
     scene: Scene,
-    mesh: Mesh | None,
+    mesh: MeshOfLookup | None,
     indirect_at_points: Float[NDArray, " n"] | None,
     *,
     view: str = "luminance",

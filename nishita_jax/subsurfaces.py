@@ -359,7 +359,7 @@ def _plane_lines(
     return lines, lifted
 
 
-def _rests_on(lifted_lo: Float[NDArray, " Q"], lifted_hi: Float[NDArray, " Q"], span: float, tol: float) -> bool:
+def _rests_on(lifted_lo: Float[NDArray, " Q"], lifted_hi: Float[NDArray, " Q"], span: float, tol: float) -> bool | np.bool_:
     """Is the face's plane, lifted by some lambda in [lo, lo + span], strictly inside all a solid's parallel planes?
 
     lifted_lo/hi: the planes' values F at the two lifts (`_plane_lines`); F is
