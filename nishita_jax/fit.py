@@ -176,7 +176,7 @@ def _fit_kernel(y0: tuple[Float[Array, " F"], Float[Array, " P"]], args: _FitArg
 
 
 #: the readings: a dict sensor name -> lux, or one value (or None) per sensor
-Readings = Mapping[str, float] | Sequence[float | None]
+Readings = Mapping[str, float] | Sequence[float | None] | Float[NDArray, " S"]
 
 
 def _readings(prepared: Prepared, measured: Readings | None) -> tuple[NDArray, NDArray, tuple[str, ...]]:
@@ -463,7 +463,7 @@ def _jacobian_kernel(rho: Float[Array, " M"], scale: Float[Array, " L"], arrays:
 def sensor_jacobian(
     prepared: Prepared,
     reflectance: Mapping[str, float] | None = None,
-    light_scale: Sequence[float] | None = None,
+    light_scale: Float[NDArray, " L"] | Sequence[float] | None = None,
     *,
     method: Method | None = None,
     mode: Literal["fwd", "rev"] = "fwd",

@@ -9,6 +9,7 @@ autodiff with them.
 """
 
 import dataclasses
+import inspect
 import json
 
 import equinox as eqx
@@ -17,7 +18,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from helpers import FIT_ROOM_TRUTH, fit_room_sensors, fit_room_toml
+from helpers import FIT_ROOM_TRUTH, fit_room_sensors, fit_room_toml, unchecked
 from nishita_jax.errors import ArgumentError
 from nishita_jax import fit as F
 from nishita_jax import pipeline
@@ -204,7 +205,7 @@ def test_too_few_readings_are_refused_naming_measured(prepared):
     ],
 )
 def test_bad_options_are_refused(prepared, clean, kwargs, match):
-    with pytest.raises(ArgumentError, match=match):
+    with unchecked(), pytest.raises(ArgumentError, match=match):
         F.fit(prepared, free=FREE, measured=clean, **kwargs)
 
 
@@ -253,6 +254,7 @@ def test_the_sensor_jacobian_compiles_once(prepared):
 def test_the_residual_closes_over_no_array():
     """jax#16278: the geometry travels through `args`; the functions the solver calls close over nothing."""
     for f in (F._unbounded_residual, F._weighted_residual, F._model):
+        f = inspect.unwrap(f)  # the package's function, not the shape check the tests wrap it in
         assert f.__code__.co_freevars == (), f
 
 
@@ -304,9 +306,9 @@ def test_light_scale_gradient_is_each_lights_share(prepared):
 
 
 def test_sensor_jacobian_refuses_bad_input(prepared):
-    with pytest.raises(ArgumentError, match="mode"):
+    with unchecked(), pytest.raises(ArgumentError, match="mode"):
         F.sensor_jacobian(prepared, mode="central")
-    with pytest.raises(ArgumentError, match="one value per light"):
+    with unchecked(), pytest.raises(ArgumentError, match="one value per light"):
         F.sensor_jacobian(prepared, light_scale=[1.0])
 
 
