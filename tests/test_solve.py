@@ -5,7 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import formfactor_box_room, formfactor_furnished_room, FormfactorVisibility, unchecked
+from helpers import FormfactorVisibility, formfactor_box_room, formfactor_furnished_room, unchecked
 
 from nishita_jax.errors import ArgumentError
 from nishita_jax import solve as solve_mod
