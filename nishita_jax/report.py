@@ -12,6 +12,9 @@ from typing import IO
 
 import numpy as np
 
+from .en12464 import REQUIREMENTS, requirement_line
+from .ies import FILE_GENERATION_TYPES
+from .lights import IESPointLight, LDTPointLight, Light
 from .mesh import Mesh
 from .pipeline import Result
 from .scene import Scene
@@ -39,15 +42,34 @@ def describe_scene(scene: Scene, mesh: Mesh, *, seconds: float) -> str:
         kind = "room" if s.is_room else "solid"
         lines.append(f"  {kind} {s.name}: {len(s.polyhedron.faces)} faces, volume {s.polyhedron.volume():.4g} m³")
     lines.append(f"patches: {len(scene.patches)}")
+    factors = scene.maintenance_factors()
     for k, light in enumerate(scene.lights):
-        lines.append(f"  light[{k}] {type(light).__name__}: flux {light.flux():.5g} lm")
+        lines.append(f"  light[{k}] {type(light).__name__}: flux {light.flux():.5g} lm, maintenance factor {factors[k]:.4g}"
+                     + _photometry_note(light))
     lines.append(f"sensors: {len(scene.sensors)}; grids: " + (", ".join(f"{g.name} {g.nu}x{g.nv}" for g in scene.grids) or "none"))
+    for g in scene.grids:
+        if g.require:
+            wanted = ", ".join(f"{q} >= {v:g}" + (f" {REQUIREMENTS[q]}" if REQUIREMENTS[q] else "") for q, v in g.require)
+            lines.append(f"  grid {g.name} requires (EN 12464-1): {wanted}; pass or fail is printed by solve")
     n = mesh.n
     lines.extend(describe_mesh(scene, mesh, seconds=seconds))
     vis = n * ((n + 7) // 8)
     dense = 8 * n * n
     lines.append(f"memory: visibility bits {_bytes(vis)}; dense form factors {_bytes(dense)} (float64), else tiled")
     return "\n".join(lines)
+
+
+def _photometry_note(light: Light) -> str:
+    """Where a photometric light's table came from: the file's version, and what LM-63-2019 or EULUMDAT records."""
+    if not isinstance(light, IESPointLight):
+        return ""
+    ph = light.photometry
+    note = f"; {light.path} ({ph.version}"
+    if ph.file_generation_type is not None:
+        note += f", file-generation type {ph.file_generation_type:.5f}: {FILE_GENERATION_TYPES[ph.file_generation_type]}"
+    if isinstance(light, LDTPointLight) and light.eulumdat is not None:
+        note += f", LOR {light.eulumdat.lor:g} %, {light.eulumdat.flux:g} lm lamps"
+    return note + ")"
 
 
 def describe_mesh(scene, mesh, *, seconds: float) -> list[str]:
@@ -107,19 +129,27 @@ def solve_summary(result: Result) -> str:
             lines.append(
                 f"{name:<{width}}  {result.sensor_direct[k]:10.1f} {result.sensor_indirect[k]:10.1f} {result.sensor_total[k]:10.1f}"
             )
+    if result.initial is not None:
+        per_light = ", ".join(f"light[{k}] {m:.4g}" for k, m in enumerate(result.maintenance_factors))
+        lines.append(f"maintained values (CIE 97), maintenance factors: {per_light}")
     for g in result.grid_stats():
         lines.append(
-            f"grid {g['name']}: min {g['min']:.1f}, mean {g['mean']:.1f}, max {g['max']:.1f} lux, uniformity {g['uniformity']:.3f}"
+            f"grid {g['name']}: min {g['min']:.1f}, mean {g['mean']:.1f}, max {g['max']:.1f} lux, uniformity {g['uniformity']:.3f}, "
+            f"Emin/Emax {g['Ud']:.3f}"
         )
+        if "checks" in g:
+            lines.append(requirement_line(str(g["name"]), g["checks"]))  # type: ignore[arg-type]
     return "\n".join(lines)
 
 
 def write_solve_csv(result: Result, fh: IO[str]) -> None:
-    """One row per sensor, then per grid point: `CSV_HEADER`, shortest round-trip floats."""
+    """One row per sensor, then per grid point: `CSV_HEADER` (and ``total_error``, lux, where the result
+    carries an error estimate), shortest round-trip floats."""
     writer = csv.writer(fh, lineterminator="\n")
-    writer.writerow(CSV_HEADER)
-    for name, p, n, d, i, t in result.rows():
-        writer.writerow([name, *map(_num, p), *map(_num, n), _num(d), _num(i), _num(t)])
+    err = result.target_error
+    writer.writerow(CSV_HEADER + ([] if err is None else ["total_error"]))
+    for k, (name, p, n, d, i, t) in enumerate(result.rows()):
+        writer.writerow([name, *map(_num, p), *map(_num, n), _num(d), _num(i), _num(t)] + ([] if err is None else [_num(err[k])]))
 
 
 def write_solve_json(result: Result, fh: IO[str]) -> None:

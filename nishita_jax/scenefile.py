@@ -30,6 +30,7 @@ import numpy as np
 
 from . import rules
 from ._tolerance import TOL
+from .en12464 import requirement_rule
 from .errors import GeometryError, SceneError
 from .geometry import BOX_FACE_KEYS, ConvexPolyhedron, box_polyhedron, hull_polyhedron
 from .lights import Light, read_light
@@ -44,11 +45,12 @@ from .scene import (
     SolveSettings,
     Surface,
     check_grid_axes,
+    maintenance_rule,
 )
 
 __all__ = ["load_scene", "loads_scene", "scene_from_dict", "scene_to_dict", "SceneError"]
 
-_TOP_KEYS = {"name", "materials", "mesh", "solve", "room", "solid", "patch", "light", "sensor", "grid", "camera", "fit"}
+_TOP_KEYS = {"name", "maintenance_factor", "materials", "mesh", "solve", "room", "solid", "patch", "light", "sensor", "grid", "camera", "fit"}
 
 
 def load_scene(path: str | os.PathLike) -> Scene:
@@ -194,7 +196,11 @@ def scene_from_dict(data: Mapping, *, base_dir: str = ".", source: str = "<scene
     for k, raw in enumerate(_array_of_tables(data, "solid")):
         t = _Table(raw, f"solid[{k}]")
         solids.append(_read_surface(t, t.string("name", f"solid-{k}"), materials, base_dir))
-    lights = tuple(_read_light(_Table(raw, f"light[{k}]"), base_dir) for k, raw in enumerate(_array_of_tables(data, "light")))
+    light_tables = [_Table(raw, f"light[{k}]") for k, raw in enumerate(_array_of_tables(data, "light"))]
+    lights = tuple(_read_light(t, base_dir) for t in light_tables)
+    # a key of every kind of light, read here (not by each kind): the scene's light scales
+    own = tuple(maintenance_rule(t.get("maintenance_factor", 1.0), lambda m, t=t: t.err("maintenance_factor", m)) for t in light_tables)
+    top = maintenance_rule(data.get("maintenance_factor", 1.0), rules.at("maintenance_factor"))
     # the Scene places each patch on its faces (and refuses one on none)
     patches = tuple(_read_patch(_Table(raw, f"patch[{k}]"), materials) for k, raw in enumerate(_array_of_tables(data, "patch")))
     sensors = tuple(_read_sensor(_Table(raw, f"sensor[{k}]"), k) for k, raw in enumerate(_array_of_tables(data, "sensor")))
@@ -219,6 +225,8 @@ def scene_from_dict(data: Mapping, *, base_dir: str = ".", source: str = "<scene
         name=name,
         source_path=None if source.startswith("<") else source,
         inputs=_inputs(data, base_dir, source),
+        maintenance_factor=top,
+        light_maintenance=own if any(m != 1.0 for m in own) else (),
     )
 
 
@@ -228,8 +236,8 @@ def _input_path(base_dir: str, rel: str) -> str:
 
 
 def _inputs(data: Mapping, base_dir: str, source: str) -> tuple[str, ...]:
-    """Absolute paths of the scene file and of the IES and mesh files it names (already read and checked)."""
-    named = [raw["ies"] for raw in _array_of_tables(data, "light") if "ies" in raw]
+    """Absolute paths of the scene file and of the IES, LDT and mesh files it names (already read and checked)."""
+    named = [raw[key] for raw in _array_of_tables(data, "light") for key in ("ies", "ldt") if key in raw]
     named += [raw["mesh"] for raw in _array_of_tables(data, "solid") if "mesh" in raw]
     own = [] if source.startswith("<") else [source]
     return tuple(dict.fromkeys(os.path.abspath(p) for p in own + [_input_path(base_dir, rel) for rel in named]))
@@ -354,11 +362,12 @@ class _LightTable(_Table):
 
 
 def _read_light(t: _Table, base_dir: str) -> Light:
-    return read_light(_LightTable(t, base_dir))
+    kind_keys = {k: v for k, v in t.data.items() if k != "maintenance_factor"}
+    return read_light(_LightTable(_Table(kind_keys, t.where), base_dir))
 
 
 def _read_grid(t: _Table, k: int) -> Grid:
-    t.check_keys({"name", "origin", "u", "v", "nu", "nv", "normal"})
+    t.check_keys({"name", "origin", "u", "v", "nu", "nv", "normal", "require"})
     nu, nv = t.integer("nu"), t.integer("nv")
     origin, u, v = t.vector("origin"), t.vector("u"), t.vector("v")
     check_grid_axes(t.where, nu, nv, u, v)
@@ -368,7 +377,8 @@ def _read_grid(t: _Table, k: int) -> Grid:
         normal = np.cross(u, v)
         if not np.linalg.norm(normal) > TOL.grid_normal * (np.linalg.norm(u) * np.linalg.norm(v) + 1e-300):
             raise t.err("normal", "missing, and u x v cannot give it (u and v are parallel or zero)")
-    grid = Grid(name=t.string("name", f"grid-{k}"), origin=origin, u=u, v=v, nu=nu, nv=nv, normal=normal)
+    require = requirement_rule(t.get("require", {}), lambda m: t.err("require", m))
+    grid = Grid(name=t.string("name", f"grid-{k}"), origin=origin, u=u, v=v, nu=nu, nv=nv, normal=normal, require=require)
     grid.check(t.where)
     return grid
 
@@ -392,8 +402,8 @@ def _read_camera(t: _Table) -> Camera:
 
 
 def _read_mesh(t: _Table) -> MeshSettings:
-    t.check_keys({"width"})
-    return MeshSettings(width=t.get("width"))
+    t.check_keys({"width", "refine"})
+    return MeshSettings(width=t.get("width"), refine=t.get("refine", False))
 
 
 def _read_solve(t: _Table) -> SolveSettings:
@@ -451,8 +461,11 @@ def scene_to_dict(scene: Scene) -> dict:
         out["name"] = scene.name
     if scene.materials:
         out["materials"] = dict(scene.materials)
-    if scene.mesh.width is not None:
-        out["mesh"] = {"width": scene.mesh.width}
+    mesh: dict = {} if scene.mesh.width is None else {"width": scene.mesh.width}
+    if scene.mesh.refine:
+        mesh["refine"] = scene.mesh.refine
+    if mesh:
+        out["mesh"] = mesh
     out["solve"] = {"bounces": scene.solve.bounces, "tol": scene.solve.tol, "method": scene.solve.method}
     if not scene.solve.shadows:
         out["solve"]["shadows"] = False
@@ -463,6 +476,11 @@ def scene_to_dict(scene: Scene) -> dict:
     if scene.patches:
         out["patch"] = [{"vertices": _list(p.vertices), "material": p.material} for p in scene.patches]
     lights = [light.to_dict() for light in scene.lights]
+    if scene.maintenance_factor != 1.0:
+        out["maintenance_factor"] = scene.maintenance_factor
+    for d, m in zip(lights, scene.light_maintenance):
+        if m != 1.0:
+            d["maintenance_factor"] = m
     if lights:
         out["light"] = lights
     if scene.sensors:
@@ -474,7 +492,8 @@ def scene_to_dict(scene: Scene) -> dict:
             out["sensor"].append(d)
     if scene.grids:
         out["grid"] = [
-            {"name": g.name, "origin": _list(g.origin), "u": _list(g.u), "v": _list(g.v), "nu": g.nu, "nv": g.nv, "normal": _list(g.normal)}
+            {"name": g.name, "origin": _list(g.origin), "u": _list(g.u), "v": _list(g.v), "nu": g.nu, "nv": g.nv, "normal": _list(g.normal),
+             **({"require": dict(g.require)} if g.require else {})}
             for g in scene.grids
         ]
     if scene.camera is not None:

@@ -58,6 +58,8 @@ class Bench:
     notes: list = dataclasses.field(default_factory=list)
     sections: dict = dataclasses.field(default_factory=dict)
     peers: dict = dataclasses.field(default_factory=peers_available)
+    #: options of single suites from the command line (references: rooms, regenerate, seeds, spp)
+    options: dict = dataclasses.field(default_factory=dict)
 
     def folder(self, *parts: str) -> str:
         path = os.path.join(self.out, "work", *parts)
@@ -133,8 +135,9 @@ def nishita_rows(bench: Bench, problem: str, path: str, npoints: int, widths: Se
                                                      "mesh_points": r["mesh_points"], "form_factors": r["form_factors"],
                                                      "prepare_cold": r["prepare_cold"], "stage_seconds": r["stage_seconds"],
                                                      "default": w is None, "x64": x64}))
+            warm_s = res["rows"][0]["warm"]
             print(f"  {problem}: nishita-jax {'f64' if x64 else 'f32'} w={w}: cold {res['rows'][0]['cold']:.2f} s "
-                  f"warm {res['rows'][0]['warm']:.2f} s ({res['rows'][0]['mesh_points']} mesh points)")
+                  f"warm {'-' if warm_s is None else f'{warm_s:.2f}'} s ({res['rows'][0]['mesh_points']} mesh points)")
             sys.stdout.flush()
     return rows
 
