@@ -66,7 +66,7 @@ import jax.numpy as jnp
 import numpy as np
 from numpy.typing import DTypeLike
 
-from ._types import Array, Float, Int, NDArray
+from ._types import AnyArray, Array, Float, Int, NDArray, UInt
 from .errors import ArgumentError
 from .linear import linear_operator_near
 from .mesh import Mesh
@@ -134,7 +134,7 @@ def pair_factors(rows: Rows, cols: Cols) -> Float[Array, "t n"]:
     return jnp.where(ok, ci * cj * aj / (jnp.pi * safe * safe), 0.0)
 
 
-def _unpack_bits(bits: Int[Array, "t nb"], bitorder: str) -> Int[Array, "t 8nb"]:
+def _unpack_bits(bits: UInt[Array, "t nb"], bitorder: str) -> UInt[Array, "t 8*nb"]:
     """(t, nb) uint8 -> (t, 8 nb) uint8 of 0/1, as np.unpackbits(axis=1)."""
     shifts = jnp.arange(8, dtype=jnp.uint8)
     if bitorder == "big":
@@ -222,11 +222,11 @@ class AbstractFormFactors(eqx.Module):
         """What was built: `FormFactorStats.as_dict()`."""
 
     @abc.abstractmethod
-    def matvec(self, x: Float[Array, " n"]) -> Float[Array, " n"]:
+    def matvec(self, x: Float[AnyArray, " n"]) -> Float[Array, " n"]:
         """G @ x."""
 
     @abc.abstractmethod
-    def rmatvec(self, y: Float[Array, " n"]) -> Float[Array, " n"]:
+    def rmatvec(self, y: Float[AnyArray, " n"]) -> Float[Array, " n"]:
         """G.T @ y."""
 
     @abc.abstractmethod
@@ -256,10 +256,10 @@ class DenseFormFactors(AbstractFormFactors):
     def dtype(self) -> np.dtype:
         return self.matrix.dtype
 
-    def matvec(self, x: Float[Array, " n"]) -> Float[Array, " n"]:
+    def matvec(self, x: Float[AnyArray, " n"]) -> Float[Array, " n"]:
         return self.matrix @ x
 
-    def rmatvec(self, y: Float[Array, " n"]) -> Float[Array, " n"]:
+    def rmatvec(self, y: Float[AnyArray, " n"]) -> Float[Array, " n"]:
         return self.matrix.T @ y
 
     def row_sums(self) -> Float[Array, " n"]:
@@ -269,7 +269,7 @@ class DenseFormFactors(AbstractFormFactors):
 class _TiledArrays(eqx.Module):
     rows: Rows  # 7 padded (n_pad,) arrays: x y z nx ny nz r2min
     cols: Cols  # 8 padded (n_pad,) arrays: x y z nx ny nz area r2min
-    bits: Int[Array, "n_pad nb"] | None  # uint8 (n_pad, n_pad/8), None when all visible
+    bits: UInt[Array, "n_pad nb"] | None  # uint8 (n_pad, n_pad/8), None when all visible
     near_rows: Int[Array, " m"]
     near_cols: Int[Array, " m"]
     near_corr: Float[Array, " m"]
@@ -353,14 +353,14 @@ class TiledFormFactors(AbstractFormFactors):
     def dtype(self) -> np.dtype:
         return self.arrays.row_scale.dtype
 
-    def _pad(self, x: Float[Array, " n"]) -> Float[Array, " n_pad"]:
+    def _pad(self, x: Float[AnyArray, " n"]) -> Float[Array, " n_pad"]:
         n_pad = self.arrays.row_scale.shape[0]
         return jnp.zeros(n_pad, self.dtype).at[: self.n].set(x.astype(self.dtype))
 
-    def matvec(self, x: Float[Array, " n"]) -> Float[Array, " n"]:
+    def matvec(self, x: Float[AnyArray, " n"]) -> Float[Array, " n"]:
         return _tiled_forward(self.tile, self.bitorder, self.arrays, self._pad(x))[: self.n]
 
-    def rmatvec(self, y: Float[Array, " n"]) -> Float[Array, " n"]:
+    def rmatvec(self, y: Float[AnyArray, " n"]) -> Float[Array, " n"]:
         return _tiled_transpose(self.tile, self.bitorder, self.arrays, self._pad(y))[: self.n]
 
     def row_sums(self) -> Float[Array, " n"]:
@@ -410,7 +410,7 @@ def _tile_rows(tile: int | None, n: int, itemsize: int) -> int:
 
 
 @partial(jax.jit, static_argnames=("bitorder", "all_visible", "n", "cap"))
-def _dense_matrix(rows: Rows, cols: Cols, bits: Int[Array, "n nb"] | None, near_rows: Int[Array, " m"],
+def _dense_matrix(rows: Rows, cols: Cols, bits: UInt[Array, "n nb"] | None, near_rows: Int[Array, " m"],
                   near_cols: Int[Array, " m"], near_corr: Float[Array, " m"], *, bitorder: str, all_visible: bool,
                   n: int, cap: bool) -> tuple[Float[Array, "n n"], Float[Array, " n"]]:
     g = pair_factors(rows, cols)

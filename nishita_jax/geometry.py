@@ -24,7 +24,7 @@ import numpy as np
 
 from ._polyclip import clip_by_values
 from ._tolerance import TOL
-from ._types import Bool, Float, Int, NDArray
+from ._types import ArrayLike, Bool, Float, Int, NDArray
 from .errors import GeometryError
 
 __all__ = [
@@ -62,14 +62,14 @@ class ConvexPolyhedron:
     """
 
     vertices: Float[NDArray, "V 3"]
-    faces: tuple[Int[NDArray, " k"], ...]
+    faces: tuple[Int[NDArray, " _k"], ...]
     planes: Float[NDArray, "F 4"]
     edges: Int[NDArray, "E 2"]
     edge_faces: Int[NDArray, "E 2"]
 
     @classmethod
     def from_faces(
-        cls, vertices: Float[NDArray, "V 3"], faces: Sequence[Sequence[int]]
+        cls, vertices: Float[NDArray, "V 3"], faces: Sequence[ArrayLike]
     ) -> "ConvexPolyhedron":
         vertices = np.asarray(vertices, dtype=np.float64)
         faces = tuple(np.asarray(f, dtype=np.int64) for f in faces)
@@ -100,7 +100,7 @@ class ConvexPolyhedron:
     def centroid(self) -> Float[NDArray, " 3"]:
         return self.vertices.mean(axis=0)
 
-    def face_polygon(self, k: int) -> Float[NDArray, "m 3"]:
+    def face_polygon(self, k: int | np.integer) -> Float[NDArray, "m 3"]:
         return self.vertices[self.faces[k]]
 
     def face_areas(self) -> Float[NDArray, " F"]:
@@ -116,13 +116,13 @@ class ConvexPolyhedron:
             )
         )
 
-    def translated(self, offset: Float[NDArray, " 3"]) -> "ConvexPolyhedron":
+    def translated(self, offset: Float[NDArray, " 3"] | Sequence[float]) -> "ConvexPolyhedron":
         offset = np.asarray(offset, dtype=np.float64)
         planes = self.planes.copy()
         planes[:, 3] -= planes[:, :3] @ offset
         return dataclasses.replace(self, vertices=self.vertices + offset, planes=planes)
 
-    def transformed(self, rotation: Float[NDArray, "3 3"], offset: Float[NDArray, " 3"], scale: float = 1.0) -> "ConvexPolyhedron":
+    def transformed(self, rotation: Float[NDArray, "3 3"] | Sequence[Sequence[float]], offset: Float[NDArray, " 3"] | Sequence[float], scale: float = 1.0) -> "ConvexPolyhedron":
         """x -> scale * R x + offset, R a proper rotation."""
         rotation = np.asarray(rotation, dtype=np.float64)
         vertices = scale * self.vertices @ rotation.T + np.asarray(offset, dtype=np.float64)
@@ -147,7 +147,7 @@ class ConvexPolyhedron:
             return None
 
 
-def box_polyhedron(lo: Float[NDArray, " 3"], hi: Float[NDArray, " 3"]) -> ConvexPolyhedron:
+def box_polyhedron(lo: Float[NDArray, " 3"] | Sequence[float], hi: Float[NDArray, " 3"] | Sequence[float]) -> ConvexPolyhedron:
     """An axis-aligned box; faces in the order of `BOX_FACE_KEYS`."""
     lo = np.asarray(lo, dtype=np.float64)
     hi = np.asarray(hi, dtype=np.float64)

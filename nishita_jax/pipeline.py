@@ -439,7 +439,7 @@ class Result:
                                         for n, d, i in zip(init.sensor_names, init.sensor_direct, init.sensor_indirect)]}}
 
 
-def evaluate(prepared: Prepared, reflectance: dict[str, float] | None = None, light_scale: Sequence[float] | None = None,
+def evaluate(prepared: Prepared, reflectance: dict[str, float] | None = None, light_scale: Float[NDArray, " L"] | Sequence[float] | None = None,
              method: Method | None = None) -> Result:
     """The interreflection at `reflectance` (materials not named keep the scene's) and `light_scale` (L,),
     default the scene's maintenance factors (`Scene.maintenance_factors`: 1 unless the scene gives them).
