@@ -62,7 +62,7 @@ def _depth_inside(points: Float[NDArray, "m 3"], planes: Float[NDArray, "F 4"]) 
 
 
 def check_lights(room: ConvexPolyhedron | None, solids: Sequence[tuple[str, ConvexPolyhedron]],
-                 lights: Sequence[Float[NDArray, "m 3"]], length_scale: float) -> None:
+                 lights: Sequence[Float[NDArray, "_m 3"]], length_scale: float) -> None:
     """Refuse (`SceneError` naming ``light[k]``) a light outside the room or inside a solid.
 
     lights: each light's corners (`Light.corners`): the source is their convex hull.
