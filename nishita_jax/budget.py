@@ -29,7 +29,7 @@ import os
 import re
 import sys
 import time
-from typing import IO
+import io
 
 from .errors import UsageError
 
@@ -217,7 +217,7 @@ class Progress:
     between lines closer than `every` seconds; `close` ends the line.
     """
 
-    def __init__(self, name: str, total: int, *, quiet: float = 2.0, every: float = 1.0, stream: IO[str] | None = None):
+    def __init__(self, name: str, total: int, *, quiet: float = 2.0, every: float = 1.0, stream: io.TextIOBase | None = None):
         self.name, self.total, self.quiet, self.every = name, max(int(total), 1), quiet, every
         self.stream = stream if stream is not None else sys.stderr
         self.start = self.last = time.perf_counter()

@@ -141,6 +141,8 @@ def mean_direct(mesh: Mesh, per_light: Float[NDArray, "L n"],
             which = spread > SPREAD * hi
             cap = max(1, int(DEEP_SHARE * mesh.n))
             if which.sum() > cap:
+                # near ties all go in (a symmetric room has equal scores that rounding reorders: the
+                # choice must not depend on the unit)
                 score = spread * mesh.area
-                which &= score >= np.sort(score[which])[-cap]
+                which &= score >= (1.0 - 1e-9) * np.sort(score[which])[-cap]
     return out

@@ -387,7 +387,7 @@ class CellPieces:
         per = np.bincount(owner, minlength=n)
         tot = np.bincount(owner, weights=areas, minlength=n)
         order = np.argsort(owner, kind="stable")
-        start = np.concatenate([[0], np.cumsum(per)[:-1]]).astype(np.int64)
+        start = (np.cumsum(per) - per).astype(np.int64)  # (n,), also for n = 0
         ratio = np.where(tot > 0.0, area / np.where(tot > 0.0, tot, 1.0), 0.0)
         return cls(poly, count, *_emitting_planes(poly, count), order, start, per, ratio)
 

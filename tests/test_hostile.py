@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import unchecked
 
 from nishita_jax.cli import main
 from nishita_jax.errors import IESError, SceneError
@@ -256,7 +257,7 @@ def test_batch_refuses_what_a_caller_can_pass_by_name(reflectances, light_scales
     from nishita_jax.examples import load_example
 
     prepared = nj.prepare(load_example("empty-room"), width=1.0)
-    with pytest.raises(ArgumentError, match="reflectances|light_scales"):
+    with unchecked(), pytest.raises(ArgumentError, match="reflectances|light_scales"):
         nj.solve_batch(prepared, reflectances, light_scales=light_scales)
 
 

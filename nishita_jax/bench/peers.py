@@ -84,7 +84,7 @@ def suite_peers(bench: Bench, only: Sequence[str] | None = None) -> None:
             ref, kind = sphere_reference(scene)
             info["reference"] = kind
             finest = {s: finest_row(rows, s) for s in ("nishita-jax", "Radiance", "Mitsuba")}
-            info["spread"] = {f"{s} finest ({r.settings}) vs closed form (RMS)": rms(relative_errors(r.lux, ref))
+            info["spread"] = {f"{s} finest ({r.settings}) vs closed form (RMS)": rms(relative_errors(np.asarray(r.lux, dtype=np.float64), ref))
                               for s, r in finest.items() if r is not None}
         else:
             # the stored independent reference: no system here votes in it
@@ -99,7 +99,7 @@ def suite_peers(bench: Bench, only: Sequence[str] | None = None) -> None:
                                  f"{stored.paths_per_point} paths per point, Mitsuba {stored.mitsuba} {stored.variant}")
             info["reference_stderr_rms"] = rms(stderr / np.maximum(np.abs(ref), 1e-300))
             finest = {s: finest_row(rows, s) for s in ("nishita-jax", "Radiance", "Mitsuba")}
-            info["spread"] = {f"{s} finest ({r.settings}) vs reference (RMS)": rms(relative_errors(r.lux, ref))
+            info["spread"] = {f"{s} finest ({r.settings}) vs reference (RMS)": rms(relative_errors(np.asarray(r.lux, dtype=np.float64), ref))
                               for s, r in finest.items() if r is not None}
         if problem == "closed-room":
             info["flux_balance"] = _flux_balance_rows(scene, [r for r in rows if r.system == "nishita-jax" and r.extra.get("method") == "auto"])
