@@ -190,7 +190,9 @@ def test_float32_matches_float64(tmp_path):
 def test_sensors_on_edges_and_corners():
     names, (on, inside) = bench.edge_scene_pair(W)
     assert np.all(np.isfinite(on)) and np.all(on > 0), dict(zip(names, on))
-    np.testing.assert_allclose(on, inside, rtol=1e-2, err_msg=str(names))
+    # all but the desk side's edge (the strict xfail below) read as 1 um inside, to 1e-4
+    keep = np.array([n != "desk side edge" for n in names])
+    np.testing.assert_allclose(on[keep], inside[keep], rtol=1e-4, err_msg=str(names))
 
 
 @pytest.mark.xfail(strict=True, reason="the visible part of shadow-edge cells (gather.visible_fraction) reads the desk "
