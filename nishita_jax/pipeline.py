@@ -160,7 +160,8 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
     assert base is not None
     t0 = time.perf_counter()
     if not refine:
-        coarse = _prepare_on(scene, 2.0 * base, dtype=dtype) if error_estimate else None
+        # the same coarse pass as refinement's: error_estimate_of is calibrated on that ratio
+        coarse = _prepare_on(scene, REFINEMENT.coarse * base, dtype=dtype) if error_estimate else None
         t1 = time.perf_counter()
         final = _prepare_on(scene, base, unshadowed_operator=unshadowed_operator, dtype=dtype,
                             warm_start=warm_start)
@@ -477,7 +478,8 @@ def evaluate(prepared: Prepared, reflectance: dict[str, float] | None = None, li
     return Result(scene, prepared, total, e0, d_t, i_t, bounces, name, code, seconds, error)
 
 
-#: the estimate is this many times the change from the coarse pass (twice the width) to the final mesh ...
+#: the estimate is this many times the change from the coarse pass (`Refinement.coarse`, twice the
+#: width) to the final mesh ...
 ERROR_SAFETY = 2.0
 #: ... plus this fraction of the indirect illuminance
 ERROR_FLOOR = 0.01
