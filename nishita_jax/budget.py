@@ -66,8 +66,9 @@ _LINKS_PER_S = 4e4
 _GATHER_PAIR_BYTES = 8 + 1 + 8
 #: per (light, point): the per-light float64 value, kept, and the shadow test's temporaries
 _LIGHT_POINT_BYTES = 8 + 64
-#: per camera ray: origin and direction, and the per-sample fields of the picture
-_RAY_BYTES = 2 * 3 * 8 + 8 * 8
+#: per camera ray: origin and direction, and the per-sample fields of the picture twice (with
+#: supersample "edges", the centres' fields repeated per sample while the sub-grids' own are filled)
+_RAY_BYTES = 2 * 3 * 8 + 2 * 8 * 8
 #: the rays shaded at once (`rays.DEFAULT_CHUNK`), each with its hit record
 _RAY_CHUNK_BYTES = 256 * 2**20
 #: per near pair (mesh points closer than `nearfield.NEAR_FIELD_CELLS` cells,

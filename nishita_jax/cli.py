@@ -43,6 +43,7 @@ from .report import scene_job, scene_warnings, describe_scene, fit_summary, solv
 from .scene import MAX_SAMPLES, Scene
 from .sensors import Targets, scene_targets
 from .scenefile import load_scene
+from .supersample import SUPERSAMPLE
 
 __all__ = ["main"]
 
@@ -205,7 +206,7 @@ def cmd_render(args: argparse.Namespace) -> int:
         outs.add("--exr", args.exr if _writes() else None, suffix=".exr")
         outs.reserve()
         picture = render_scene(scene, view=args.view, samples=args.samples, isolux=args.isolux, devices=devices,
-                               max_memory=_max_memory(args))
+                               max_memory=_max_memory(args), supersample=args.supersample)
         outs.commit({"-o": lambda path: write_image(path, picture, args.view, atomic=False),
                      "--exr": lambda path: write_image(path, picture, args.view, atomic=False)})
     if not _writes():
@@ -361,6 +362,8 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--exr", metavar="FILE", help="also write the physical values (cd/m², lux, face id, depth) as EXR")
     q.add_argument("--view", choices=("luminance", "illuminance", "panels"), default="luminance")
     q.add_argument("--samples", type=int, metavar="N", help="samples per pixel (default: the scene's [camera] samples)")
+    q.add_argument("--supersample", choices=SUPERSAMPLE, help="the sub-grid of samples at edges only, or at every pixel "
+                   "(default: the scene's [camera] supersample, edges)")
     q.add_argument("--isolux", action="store_true", help="draw isolux lines on the illuminance and panels views")
     profile_arg(q)
     device_args(q)

@@ -120,7 +120,7 @@ class _Clock:
 
 def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bool = False, dtype: DTypeLike | None = None,
             warm_start: bool = False, error_estimate: bool | None = None, devices: Devices = None,
-            max_memory: int | None = None) -> Prepared:
+            max_memory: int | None = None, targets: bool = True) -> Prepared:
     """All the geometry-only work for `scene` (see the module docstring).
 
     width: the mesh width W of eq. (10), default the scene's.  With
@@ -148,6 +148,8 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
     operator only where it fits in half of it, else the tiled one, which
     streams G in tiles (the rule `budget.estimate_job` follows with
     ``dense_limit=max_memory // 2``); default: the memory free.
+    targets: False for a job that reads no sensor or grid (a picture): none
+    are computed.  A refined mesh keeps them: they steer the refinement.
     """
     dtype = check_float(dtype)
     spread = device_mesh(devices)
@@ -161,10 +163,10 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
     t0 = time.perf_counter()
     if not refine:
         # the same coarse pass as refinement's: error_estimate_of is calibrated on that ratio
-        coarse = _prepare_on(scene, REFINEMENT.coarse * base, dtype=dtype, dense_limit=dense_limit) if error_estimate else None
+        coarse = _prepare_on(scene, REFINEMENT.coarse * base, dtype=dtype, dense_limit=dense_limit, targets=targets) if error_estimate else None
         t1 = time.perf_counter()
         final = _prepare_on(scene, base, unshadowed_operator=unshadowed_operator, dtype=dtype,
-                            warm_start=warm_start, dense_limit=dense_limit)
+                            warm_start=warm_start, dense_limit=dense_limit, targets=targets)
         t2 = time.perf_counter()
         # padded on one device, then spread: one process and several agree to the bit (the estimate too)
         coarse = None if coarse is None else _spread(_sharing_shapes(coarse, final), spread)
@@ -201,8 +203,8 @@ def _refined(scene: Scene, coarse: "Prepared", base: float, coarse_width: float,
 
 
 def _prepare_on(scene: Scene, width: float, plans: list[FacePlan] | None = None, *, unshadowed_operator: bool = False,
-                dtype: DTypeLike | None = None, warm_start: bool = False, devices: DeviceMesh | None = None, dense_limit: int | None = None
-                ) -> "Prepared":  # long: the stages in order
+                dtype: DTypeLike | None = None, warm_start: bool = False, devices: DeviceMesh | None = None, dense_limit: int | None = None,
+                targets: bool = True) -> "Prepared":  # long: the stages in order
     """`prepare` on the mesh of `width` (or of `plans`, `mesh.build_mesh`); the operator's rows over the `devices` mesh."""
     clock = _Clock()
     scale = scene.length_scale
@@ -215,7 +217,7 @@ def _prepare_on(scene: Scene, width: float, plans: list[FacePlan] | None = None,
     positions = mesh_positions(mesh)
     occluder_polys = [s.polyhedron for s in scene.solids]
     shadows = scene.solve.shadows
-    targets = scene_targets(scene)
+    targets = scene_targets(scene, read=targets)
     target_face, target_owner, covered = targets_on_faces(scene, mesh, targets)
     direct_mesh, direct_targets = _direct_light(scene, mesh, positions, targets, target_owner, occluder_polys)
     clock.lap("direct")
@@ -582,15 +584,17 @@ def solve_scene(scene: Scene, *, width: float | None = None, dtype: DTypeLike | 
 
 
 def render_scene(scene: Scene, *, view: str = "luminance", samples: int | None = None, isolux: bool = False,
-                 devices: Devices = None, max_memory: int | None = None) -> Picture:
-    """The camera's view (`render.render`) after a prepare and evaluate; "panels" also solves without shadows.
-    devices, max_memory: as for `prepare`. ``metadata["solve_seconds"]``: the solve's stages (`Result.seconds`)."""
+                 devices: Devices = None, max_memory: int | None = None, supersample: str | None = None) -> Picture:
+    """The camera's view (`render.render`, its `supersample`) after a prepare and evaluate; "panels" also solves without
+    shadows. devices, max_memory: as for `prepare`. ``metadata["solve_seconds"]``: the solve's stages (`Result.seconds`)."""
     if scene.camera is None:
         raise SceneError("camera: missing (render needs a [camera] table)")
-    prepared = prepare(scene, unshadowed_operator=(view == "panels"), devices=devices, max_memory=max_memory)
+    # a picture reads no sensor or grid: their direct light and weights are not computed
+    prepared = prepare(scene, unshadowed_operator=(view == "panels"), devices=devices, max_memory=max_memory, targets=False)
     result = evaluate(prepared)
     unshadowed = evaluate(dataclasses.replace(prepared, operator=prepared.operator_unshadowed)).mesh_indirect if view == "panels" else None
     picture = render(scene, prepared.mesh, result.mesh_indirect, view=view, samples=samples, indirect_unshadowed=unshadowed,
-                     isolux=isolux, indirect_rgb=None if result.channels is None else result.channels.mesh_indirect)
+                     isolux=isolux, indirect_rgb=None if result.channels is None else result.channels.mesh_indirect,
+                     supersample=supersample)
     # the stages before the pixels, for --profile (the render's own are metadata["seconds"])
     return dataclasses.replace(picture, metadata={**picture.metadata, "solve_seconds": dict(result.seconds)})

@@ -82,15 +82,19 @@ def _camera_frame(camera: Camera) -> tuple[NDArray, NDArray, NDArray]:
     return forward, right, np.cross(right, forward)
 
 
-def camera_rays(camera: Camera, samples: int) -> tuple[Float[NDArray, "R 3"], Float[NDArray, "R 3"]]:
+def camera_rays(camera: Camera, samples: int, pixels: Int[NDArray, " P"] | None = None
+                ) -> tuple[Float[NDArray, "R 3"], Float[NDArray, "R 3"]]:
     """Pinhole rays, R = height * width * samples, pixel-major.
 
     Ray ``(r * width + c) * samples + s`` goes through sample ``s`` of the
     pixel in row ``r`` (0 at the top) and column ``c`` (0 at the left).  The
     field of view ``camera.fov`` (degrees) spans the image's width; pixels are
     square.  The samples of a pixel sit at the centres of a regular
-    ``k x m`` sub-grid (``k * m = samples``, as square as possible), so one
-    sample is the pixel's centre.  Directions are unit vectors.
+    ``k x m`` sub-grid (``k * m = samples``, as square as possible): one
+    sample is the pixel's centre when k and m are odd.  Directions are unit
+    vectors.  With `pixels` (indices ``r * width + c``), the rays of those
+    pixels only, in that order: R = len(pixels) * samples, the same rays as
+    the full set's.
 
     Returns origins (R, 3) (all the eye) and directions (R, 3).
     """
@@ -107,8 +111,13 @@ def camera_rays(camera: Camera, samples: int) -> tuple[Float[NDArray, "R 3"], Fl
     k, m = _subgrid(samples)
     ox = (np.arange(samples) % k + 0.5) / k
     oy = (np.arange(samples) // k + 0.5) / m
-    col = np.arange(width)[None, :, None] + ox[None, None, :]
-    row = np.arange(height)[:, None, None] + oy[None, None, :]
+    if pixels is None:
+        col = np.arange(width)[None, :, None] + ox[None, None, :]
+        row = np.arange(height)[:, None, None] + oy[None, None, :]
+    else:
+        pixels = np.asarray(pixels, dtype=np.int64)
+        col = (pixels % width)[:, None] + ox[None, :]
+        row = (pixels // width)[:, None] + oy[None, :]
     sx = (2.0 * col / width - 1.0) * half
     sy = (1.0 - 2.0 * row / height) * half * (height / width)
     sx, sy = np.broadcast_arrays(sx, sy)

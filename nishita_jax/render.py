@@ -40,7 +40,7 @@ import numpy as np
 from ._tolerance import TOL
 from .budget import Progress
 from .colour import luminance
-from ._types import Float, Int, NDArray
+from ._types import Bool, Float, Int, NDArray
 from .errors import ArgumentError
 from .geometry import inside_polygon, polygon_normal
 from . import mesh as mesh_lookup
@@ -49,6 +49,7 @@ from .lights import DirectResult, Light, direct_illuminance
 from .mesh import Mesh
 from .rays import DEFAULT_CHUNK, Hit, camera_rays, cast_rays
 from .scene import Camera, Scene
+from .supersample import SUPERSAMPLE, beside, edge_pixels, floors, mixed_pixels
 
 __all__ = [
     "Picture",
@@ -279,6 +280,29 @@ class _Samples:
         return cls(np.zeros(r), np.zeros(r), np.zeros(r) if with_free else None, np.zeros(r), np.zeros(r),
                    np.full(r, -1, dtype=np.int64), np.zeros(r), np.zeros((r, 3)) if with_colour else None)
 
+    def _arrays(self) -> dict[str, NDArray]:
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if getattr(self, f.name) is not None}
+
+    def repeat(self, k: int) -> "_Samples":
+        """Each sample k times in a row: a pixel's one sample standing for its k."""
+        return dataclasses.replace(self, **{name: np.repeat(a, k, axis=0) for name, a in self._arrays().items()})
+
+    def put(self, rows: Int[NDArray, " S"], other: "_Samples") -> None:
+        """Samples `rows` of self become those of `other` (in order)."""
+        for name, a in other._arrays().items():
+            getattr(self, name)[rows] = a
+
+    def seen(self) -> Float[NDArray, "R C"]:
+        """What a pixel shows of each sample, one column per quantity the views compose:
+        the luminance (per channel where there is colour), the illuminance, the unshadowed panel."""
+        total = self.direct + self.indirect
+        cols = [self.rho * total / np.pi + self.glow, total]
+        if self.colour is not None:
+            cols += list(self.colour.T)
+        if self.free is not None:
+            cols.append(self.free)
+        return np.stack(cols, axis=1)
+
 
 def _check_render(scene: Scene, mesh: MeshOfLookup | None, indirect_at_points: NDArray | None, view: str,
                   indirect_unshadowed: NDArray | None, indirect_rgb: NDArray | None = None) -> Camera:
@@ -423,6 +447,7 @@ def render(
     chunk: int = DEFAULT_CHUNK,
     isolux: bool = False,
     indirect_rgb: Float[NDArray, "3 n"] | None = None,
+    supersample: str | None = None,
 ) -> Picture:
     """Render the scene's camera view.
 
@@ -448,6 +473,9 @@ def render(
     indirect_rgb:        (3, mesh.n) float, indirect illuminance per channel (`colour.Channels`),
                          for a scene with colour (`Scene.has_colour`), whose picture then
                          also holds ``luminance_rgb`` (the luminance view in colour)
+    supersample:         "edges" or "all" (default ``scene.camera.supersample``):
+                         the sub-grid of `samples` only where the pixels' centres
+                         show an edge (`edge_pixels`), or everywhere
     chunk:               rays per chunk (memory bound); up to SHADE_CHUNKS of them are
                          shaded together, slices on one thread per CPU
                          (``metadata["seconds"]`` sums the stages over the threads;
@@ -457,20 +485,71 @@ def render(
     samples = int(camera.samples if samples is None else samples)
     t_start = time.perf_counter()
     seconds = {"rays": 0.0, "direct": 0.0, "indirect": 0.0, "shading": 0.0}
-    t0 = time.perf_counter()
-    origins, directions = camera_rays(camera, samples)
-    seconds["rays"] += time.perf_counter() - t0
     light = _Light(scene, mesh, indirect_at_points, indirect_unshadowed, direct_illuminance if direct_fn is None else direct_fn,
                    mesh_lookup if lookup is None else lookup, face_reflectance(scene) if scene.surfaces else np.zeros(0),
                    _Colour.of(scene, indirect_rgb) if scene.has_colour else None)
-    out = _Samples.empty(len(origins), indirect_unshadowed is not None, scene.has_colour)
-    _shade_all(light, origins, directions, out, seconds, max(1, int(chunk)), progress)
+    shape = (int(camera.height), int(camera.width), samples)
+    mode = camera.supersample if supersample is None else supersample
+    if mode not in SUPERSAMPLE:
+        raise ArgumentError(f"supersample must be one of {', '.join(SUPERSAMPLE)}; got {mode!r}")
+    out, edges = _shade_pixels(light, camera, shape, mode, seconds, max(1, int(chunk)), progress)
     t0 = time.perf_counter()
-    fields = _pixels(out, (int(camera.height), int(camera.width), samples))
+    fields = _pixels(out, shape)
     rgb, scale = pictures.compose(fields, view, isolux=isolux)
     seconds["compose"] = time.perf_counter() - t0
     seconds["total"] = time.perf_counter() - t_start
-    return Picture(rgb=rgb, view=view, metadata=_metadata(scene, camera, samples, view, scale, seconds), **fields)
+    metadata = {**_metadata(scene, camera, samples, view, scale, seconds), "supersample": mode,
+                "supersampled_pixels": int(edges), "rays": int(shape[0] * shape[1] + edges * samples if mode == "edges" and samples > 1
+                                                              else shape[0] * shape[1] * samples)}
+    return Picture(rgb=rgb, view=view, metadata=metadata, **fields)
+
+
+def _shade_pixels(light: _Light, camera: Camera, shape: tuple[int, int, int], mode: str, seconds: dict[str, float], chunk: int,
+                  progress: bool | None) -> tuple[_Samples, int]:
+    """Every pixel's samples (H * W * samples, pixel-major) and how many pixels got their sub-grid.
+
+    "all": every sample traced.  "edges": the pixels' centres first, then the
+    sub-grids of the pixels that `nishita_jax.supersample` marks, the same
+    rays as "all" (so those pixels are the same to the bit); every other
+    pixel's samples are its centre's.
+    """
+    h, w, samples = shape
+    with_free, with_colour = light.unshadowed is not None, light.colour is not None
+    if mode == "all" or samples == 1:
+        t0 = time.perf_counter()
+        origins, directions = camera_rays(camera, samples)
+        seconds["rays"] += time.perf_counter() - t0
+        out = _Samples.empty(len(origins), with_free, with_colour)
+        _shade_all(light, origins, directions, out, seconds, chunk, progress)
+        return out, h * w if samples > 1 else 0
+    t0 = time.perf_counter()
+    origins, directions = camera_rays(camera, 1)  # one sample per pixel: its centre
+    seconds["rays"] += time.perf_counter() - t0
+    first = _Samples.empty(h * w, with_free, with_colour)
+    _shade_all(light, origins, directions, first, seconds, chunk, progress)
+    seen = first.seen()
+    least = floors(seen)
+    todo = edge_pixels(first.face.reshape(h, w), seen.reshape(h, w, -1))
+    done = np.zeros((h, w), dtype=bool)
+    out = first.repeat(samples)
+    # an edge that passes between the centres of two pixels (a luminaire's rim
+    # through a pixel's corner) shows in the sub-samples of a pixel beside it
+    # only: the neighbours of every pixel whose sub-grid is not uniform get
+    # theirs in the next round, until the edge's whole length is covered
+    while todo.any():
+        pixels = np.flatnonzero(todo)
+        t0 = time.perf_counter()
+        origins, directions = camera_rays(camera, samples, pixels)
+        seconds["rays"] += time.perf_counter() - t0
+        sub = _Samples.empty(len(origins), with_free, with_colour)
+        _shade_all(light, origins, directions, sub, seconds, chunk, progress)
+        out.put((pixels[:, None] * samples + np.arange(samples)).ravel(), sub)
+        done |= todo
+        mixed = np.zeros(h * w, dtype=bool)
+        mixed[pixels] = mixed_pixels(first.face[pixels], seen[pixels], sub.face.reshape(-1, samples),
+                                     sub.seen().reshape(len(pixels), samples, -1), least)
+        todo = beside(mixed.reshape(h, w)) & ~done
+    return out, int(done.sum())
 
 
 def _shade_all(light: _Light, origins: NDArray, directions: NDArray, out: _Samples, seconds: dict[str, float], chunk: int,

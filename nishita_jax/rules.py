@@ -138,6 +138,13 @@ def string(value: object, err: Err) -> str:
     return value
 
 
+def one_of(value: object, choices: Sequence[str], err: Err) -> str:
+    """A string among `choices`."""
+    if string(value, err) not in choices:
+        raise err(f"must be one of {', '.join(map(repr, choices))} (got {value!r})")
+    return str(value)
+
+
 def boolean(value: object, err: Err) -> bool:
     if not isinstance(value, (bool, np.bool_)):
         raise err(f"must be true or false, not {kind(value)}")

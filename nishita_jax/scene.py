@@ -315,6 +315,7 @@ class Camera:
     width: int = 640
     height: int = 480
     samples: int = 4
+    supersample: str = "edges"  # `supersample.SUPERSAMPLE`
 
 
 def face_offsets(surfaces: Sequence[Surface]) -> Int[NDArray, " S1"]:

@@ -39,6 +39,7 @@ from .errors import GeometryError, SceneError
 from .inputs import check_regular, decode_text, read_bytes
 from .geometry import BOX_FACE_KEYS, ConvexPolyhedron, box_polyhedron, hull_polyhedron
 from .lights import Light, read_light
+from .supersample import SUPERSAMPLE
 from .surfaces import read_surface_grid
 from .ugr import Observer
 from .skysettings import SKY_KEYS, SUN_KEYS, SkySettings, SunSettings
@@ -476,7 +477,7 @@ def _read_observer(t: _Table, k: int) -> Observer:
 
 
 def _read_camera(t: _Table) -> Camera:
-    t.check_keys({"eye", "target", "up", "fov", "width", "height", "samples"})
+    t.check_keys({"eye", "target", "up", "fov", "width", "height", "samples", "supersample"})
     eye, target = t.vector("eye"), t.vector("target")
     up = t.vector("up", [0.0, 0.0, 1.0], nonzero=True)
     if not np.linalg.norm(target - eye) > 0:
@@ -485,11 +486,10 @@ def _read_camera(t: _Table) -> Camera:
     if np.linalg.norm(np.cross(forward, up / np.linalg.norm(up))) < TOL.camera_up:
         raise t.err("up", "must not be parallel to the view direction")
     return Camera(
-        eye=eye, target=target, up=up,
-        fov=t.number("fov", 60.0, lo=0.0, hi=180.0, lo_open=True, hi_open=True),
-        width=t.integer("width", 640, lo=1, hi=16384),
-        height=t.integer("height", 480, lo=1, hi=16384),
+        eye=eye, target=target, up=up, fov=t.number("fov", 60.0, lo=0.0, hi=180.0, lo_open=True, hi_open=True),
+        width=t.integer("width", 640, lo=1, hi=16384), height=t.integer("height", 480, lo=1, hi=16384),
         samples=t.integer("samples", 4, lo=1, hi=MAX_SAMPLES),
+        supersample=rules.one_of(t.get("supersample", SUPERSAMPLE[0]), SUPERSAMPLE, lambda m: t.err("supersample", m)),
     )
 
 
@@ -593,8 +593,8 @@ def scene_to_dict(scene: Scene) -> dict:
         out["observer"] = [o.to_dict() for o in scene.observers]
     if scene.camera is not None:
         c = scene.camera
-        out["camera"] = {"eye": _list(c.eye), "target": _list(c.target), "up": _list(c.up), "fov": c.fov,
-                         "width": c.width, "height": c.height, "samples": c.samples}
+        out["camera"] = {"eye": _list(c.eye), "target": _list(c.target), "up": _list(c.up), "fov": c.fov, "width": c.width,
+                         "height": c.height, "samples": c.samples, "supersample": c.supersample}
     if scene.fit.to_dict():
         out["fit"] = scene.fit.to_dict()
     return out

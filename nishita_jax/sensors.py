@@ -59,11 +59,14 @@ class Targets:
     grid_slices: tuple[tuple[str, slice], ...]
 
 
-def scene_targets(scene: Scene) -> Targets:
+def scene_targets(scene: Scene, *, read: bool = True) -> Targets:
     """The sensors, then each grid's points: the rows of the CSV and of every export.
 
-    Normals are unit vectors (`Sensor` and `Grid` normalise theirs).
+    Normals are unit vectors (`Sensor` and `Grid` normalise theirs).  With
+    read False, none: for a job that reads no target (a picture).
     """
+    if not read:
+        return Targets((), np.zeros((0, 3)), np.zeros((0, 3)), 0, ())
     names = [s.name for s in scene.sensors]
     # arrays per grid, joined once: a grid of millions of points is not a list of rows
     pts = [np.asarray([s.position for s in scene.sensors], dtype=np.float64).reshape(-1, 3)]

@@ -9,7 +9,6 @@ from typing import Literal
 import numpy as np
 
 from . import rules
-from .errors import SceneError
 
 __all__ = ["MeshSettings", "SolveSettings", "FitSettings", "LINKS", "MAX_BOUNCES", "METHODS"]
 
@@ -32,9 +31,7 @@ class MeshSettings:
             object.__setattr__(self, "width", rules.number(self.width, rules.at("mesh.width"), lo=0.0, lo_open=True))
         if self.refine is not False:
             object.__setattr__(self, "refine", rules.boolean(self.refine, rules.at("mesh.refine")))
-        links = rules.string(self.links, rules.at("mesh.links"))
-        if links not in LINKS:
-            raise SceneError(f"mesh.links: must be \"all\" or \"hierarchical\" (got '{links}')")
+        rules.one_of(self.links, LINKS, rules.at("mesh.links"))
 
     def to_dict(self) -> dict:
         """The ``[mesh]`` table with only what differs from the defaults."""
@@ -72,9 +69,7 @@ class SolveSettings:
                 raise err(f"must be \"auto\" or an integer, not {rules.kind(self.bounces)}")
             object.__setattr__(self, "bounces", rules.integer(self.bounces, err, lo=0, hi=MAX_BOUNCES))
         object.__setattr__(self, "tol", rules.number(self.tol, rules.at("solve.tol"), lo=0.0, hi=1.0, lo_open=True, hi_open=True))
-        method = rules.string(self.method, rules.at("solve.method"))
-        if method not in METHODS:
-            raise SceneError(f"solve.method: must be \"series\" or \"solve\" (got '{method}')")
+        rules.one_of(self.method, METHODS, rules.at("solve.method"))
         object.__setattr__(self, "shadows", rules.boolean(self.shadows, rules.at("solve.shadows")))
 
     def to_dict(self) -> dict:

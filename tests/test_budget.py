@@ -33,7 +33,7 @@ def test_the_estimate_adds_each_stage_by_its_own_formula():
     tiled = estimate_job("solve", points=n, targets=0, gathering=0, lights=0, dense_limit=0)
     assert not tiled.dense and tiled.memory == 400 * 2**20 + n * n // 8 + 16 * 2**20
     render = estimate_job("render", points=0, targets=0, gathering=0, lights=0, pixels=640 * 480, samples=4)
-    assert render.rays == 640 * 480 * 4 and render.memory == 400 * 2**20 + 112 * render.rays + 256 * 2**20
+    assert render.rays == 640 * 480 * 4 and render.memory == 400 * 2**20 + 176 * render.rays + 256 * 2**20
 
 
 def test_check_budget_names_the_limit_and_the_estimate():

@@ -21,6 +21,7 @@ from hypothesis import strategies as st
 from nishita_jax.errors import ArgumentError
 from nishita_jax import rays as Y
 from nishita_jax import render as R
+from nishita_jax import supersample
 from nishita_jax.geometry import box_polyhedron
 from nishita_jax.scene import Camera, Patch, PointLight, Scene, Surface, face_offsets
 
@@ -159,11 +160,12 @@ ROOM_LO, ROOM_HI = np.array([0.0, 0.0, 0.0]), np.array([4.0, 4.0, 3.0])
 WALL_FACE = 1  # x+ of the room, global face 1 (the room comes first)
 
 
-def wall_scene(solids=(), patches=(), light=(2.0, 2.0, 1.5), intensity=800.0, width=24, height=18, samples=1):
+def wall_scene(solids=(), patches=(), light=(2.0, 2.0, 1.5), intensity=800.0, width=24, height=18, samples=1, supersample="all"):
+    """The tests below check every pixel against the mean of its sub-grid: supersample "all"."""
     room = Surface("room", box_polyhedron(ROOM_LO, ROOM_HI), ("wall",) * 6, is_room=True)
     camera = Camera(
         eye=np.array([1.0, 2.0, 1.5]), target=np.array([4.0, 2.0, 1.5]), up=np.array([0.0, 0.0, 1.0]),
-        fov=60.0, width=width, height=height, samples=samples,
+        fov=60.0, width=width, height=height, samples=samples, supersample=supersample,
     )
     solids = tuple(Surface(f"box{k}", box_polyhedron(lo, hi), ("box",) * 6) for k, (lo, hi) in enumerate(solids))
     return Scene(
@@ -608,3 +610,95 @@ def test_area_and_polyhedron_sources_are_seen_in_the_luminance_view():
     # a solid in front hides a source
     glow = R.emitted_luminance(scene.lights, o, d, np.full(len(o), 0.5), length_scale=5.0)
     np.testing.assert_array_equal(glow, 0.0)
+
+
+# ---------------------------------------------------------------------------
+# supersampling at edges only
+
+
+def test_edge_pixels_marks_both_sides_of_a_step_and_nothing_on_a_smooth_ramp():
+    ramp = np.linspace(100.0, 101.0, 12)[None, :].repeat(8, axis=0)  # 0.08 % per pixel
+    face = np.zeros((8, 12), dtype=np.int64)
+    assert not supersample.edge_pixels(face, ramp[..., None]).any()
+    step = ramp.copy()
+    step[:, 6:] *= 1.05  # a shadow edge between columns 5 and 6
+    marked = supersample.edge_pixels(face, step[..., None])
+    assert marked[:, 5:7].all() and not marked[:, :5].any() and not marked[:, 7:].any()
+    # a change of face marks too, whatever the values; diagonal neighbours count
+    other = face.copy()
+    other[3, 4] = 7
+    marked = supersample.edge_pixels(other, ramp[..., None])
+    assert marked[2:5, 3:6].all() and marked.sum() == 9
+    # differences under the floor (1e-3 of the brightest) do not count: the dark side of a shadow
+    dark = np.where(np.arange(12)[None, :] < 6, 1000.0, 0.0) + np.zeros((8, 1))
+    dark[:, 8] = 0.5  # 0 -> 0.5 is a step of 100 % but 5e-4 of the brightest
+    marked = supersample.edge_pixels(face, dark[..., None])
+    assert marked[:, 5:7].all() and not marked[:, 7:].any()
+
+
+@pytest.mark.parametrize("direct_kind", direct_fns())
+def test_edges_supersampling_traces_edge_pixels_as_all_does_and_the_rest_at_their_centre(direct_kind):
+    box = (np.array([2.8, 1.3, 1.3]), np.array([3.2, 1.7, 1.7]))
+    light = np.array([2.0, 0.5, 1.5])
+    scene = wall_scene(solids=[box], light=light, samples=4, width=48, height=36)
+    fn = get_direct(direct_kind, [box])
+    full = R.render(scene, None, None, direct_fn=fn, view="illuminance")
+    edges = R.render(scene, None, None, direct_fn=fn, view="illuminance", supersample="edges")
+    centre = R.render(dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, samples=1)), None, None, direct_fn=fn,
+                      view="illuminance")
+    n = edges.metadata["supersampled_pixels"]
+    assert edges.metadata["supersample"] == "edges" and 0 < n < 0.5 * 48 * 36
+    assert edges.metadata["rays"] == 48 * 36 + 4 * n < full.metadata["rays"] == 4 * 48 * 36
+    # a pixel is either its sub-grid's mean (as "all", to the bit) or its centre sample
+    same = edges.illuminance == full.illuminance
+    at_centre = edges.illuminance == centre.illuminance
+    assert np.all(same | at_centre) and same.sum() >= n
+    # the box's silhouette and the shadow's edge (a point source: a hard step) are supersampled
+    mixed = (full.face_id != np.roll(full.face_id, 1, axis=1)) | (np.abs(np.diff(full.illuminance, axis=1, prepend=0.0)) > 0.1 * full.illuminance)
+    interior = np.zeros_like(mixed)
+    interior[1:-1, 1:-1] = True
+    assert np.all(same[mixed & interior])
+    # where only the centre was traced, light is smooth: the centre is within 1 % of the sub-grid's mean
+    np.testing.assert_allclose(edges.illuminance, full.illuminance, rtol=1e-2)
+    # supersample "all" (the default of these tests' camera) and samples 1 need no second pass
+    assert full.metadata["supersampled_pixels"] == 48 * 36 and centre.metadata["supersampled_pixels"] == 0
+
+
+def test_an_edge_between_two_centres_is_followed_from_the_pixels_beside_it():
+    # a small bright source seen at the wall: its rim passes between pixel centres, so the first
+    # pass's centres miss part of it; the pixels beside every mixed sub-grid are traced in turn
+    from nishita_jax.scene import AreaLight
+
+    lamp = np.array([[4.0, 1.92, 1.43], [4.0, 1.92, 1.58], [4.0, 2.09, 1.58], [4.0, 2.09, 1.43]])
+    lamp = lamp if np.allclose(AreaLight(lamp, 1.0).normal, [-1, 0, 0]) else lamp[::-1]
+    scene = wall_scene(samples=16, width=24, height=18)
+    scene = dataclasses.replace(scene, lights=scene.lights + (AreaLight(lamp, 3000.0),))
+    fn = make_fake_direct()
+
+    def point_only(points, normals, lights, occluders, **kw):
+        return fn(points, normals, [l for l in lights if isinstance(l, PointLight)], occluders, **kw)
+
+    full = R.render(scene, None, None, direct_fn=point_only)
+    edges = R.render(scene, None, None, direct_fn=point_only, supersample="edges")
+    # the wall shows 20-40 cd/m^2 here; a pixel a sixteenth covered by the lamp gets 3000 / 16 more
+    glowing = full.luminance > 100.0
+    rim = glowing & (full.luminance < 2900.0)
+    assert glowing.sum() >= 4 and rim.sum() >= 4
+    np.testing.assert_array_equal(edges.luminance[glowing], full.luminance[glowing])
+    np.testing.assert_allclose(edges.luminance, full.luminance, rtol=1e-2)
+
+
+def test_the_supersample_key_is_read_checked_and_written():
+    from nishita_jax.errors import SceneError
+    from nishita_jax.scenefile import scene_from_dict, scene_to_dict
+
+    table = scene_to_dict(wall_scene(samples=4))
+    assert table["camera"]["supersample"] == "all" and scene_from_dict(table).camera.supersample == "all"
+    del table["camera"]["supersample"]
+    scene = scene_from_dict(table)
+    assert scene.camera.supersample == "edges"
+    table["camera"]["supersample"] = "some"
+    with pytest.raises(SceneError, match=r"camera.*supersample.*'edges', 'all'"):
+        scene_from_dict(table)
+    with pytest.raises(ArgumentError, match="supersample"):
+        R.render(scene, None, None, direct_fn=make_fake_direct(), supersample="some")
