@@ -111,17 +111,18 @@ def visible_fraction(occluders: Occluders, targets: Float[NDArray, "S 3"], mesh:
     # that when its one ray is wrong; the flips of many such pairs cancel
     pos = mesh_positions(mesh)
     r2_min = (1e-6 * mesh.cell_size) ** 2
-    picked = []
-    for s0 in range(0, s_count, 256):  # bounded memory: (256, n, 3) at a time
-        d = pos[None, :, :] - targets[s0 : s0 + 256, None, :]
-        r2 = np.maximum((d * d).sum(axis=2), r2_min[None])
-        cos_j = np.maximum(-(d * mesh.normals[None]).sum(axis=2), 0.0)
-        weight = cos_j * mesh.area[None] / (np.pi * r2 * np.sqrt(r2))
-        flip = (visible[s0 : s0 + 256, a] != visible[s0 : s0 + 256, b]) & (np.maximum(weight[:, a], weight[:, b]) > FRACTION_FLOOR)
-        i_, e_ = np.nonzero(flip)
-        picked.append((i_ + s0, e_))
-    si = np.concatenate([p_[0] for p_ in picked])
-    ei = np.concatenate([p_[1] for p_ in picked])
+
+    def weight(s_: NDArray, j: NDArray) -> NDArray:
+        d = pos[j] - targets[s_]
+        r2 = np.maximum((d * d).sum(axis=1), r2_min[j])
+        return np.maximum(-(d * mesh.normals[j]).sum(axis=1), 0.0) * mesh.area[j] / (np.pi * r2 * np.sqrt(r2))
+
+    # the flips first (few: a shadow edge's cells), then their factors only; (256, edges) at a time
+    picked = [np.nonzero(visible[s0 : s0 + 256, a] != visible[s0 : s0 + 256, b]) for s0 in range(0, s_count, 256)]
+    si = np.concatenate([i_ + s0 for s0, (i_, _) in zip(range(0, s_count, 256), picked)])
+    ei = np.concatenate([e_ for _, e_ in picked])
+    big = np.maximum(weight(si, a[ei]), weight(si, b[ei])) > FRACTION_FLOOR
+    si, ei = si[big], ei[big]
     boundary[si, a[ei]] = True
     boundary[si, b[ei]] = True
     # a split node's points go with the one its grid holds

@@ -46,7 +46,7 @@ from .precision import check_float, default_float
 from .render import Picture, render
 from .scene import MeshSettings, Scene
 from .subsurfaces import FacePlan, default_width, plan_faces
-from .sensors import Targets, scene_targets, target_weights, targets_on_faces
+from .sensors import TargetLight, Targets, target_light, target_weights, targets_on_faces
 from .solve import RESULTS, LinearSolve, Series, result_name
 from .stats import JSONValue, Skipped, TargetCounts, WarmStartStats, plain, stage_summary
 from .visibility import Occluders, PackedVisibility, visibility_matrix
@@ -160,27 +160,29 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
         error_estimate = bool(refine)
     base = default_width(scene) if given is None else MeshSettings(width=given).width
     assert base is not None
+    # what no mesh changes (the targets' direct light) once for both passes, charged to the final one's direct stage
+    lit = target_light(scene, read=targets or bool(refine))
     t0 = time.perf_counter()
     if not refine:
         # the same coarse pass as refinement's: error_estimate_of is calibrated on that ratio
-        coarse = _prepare_on(scene, REFINEMENT.coarse * base, dtype=dtype, dense_limit=dense_limit, targets=targets) if error_estimate else None
+        coarse = _prepare_on(scene, REFINEMENT.coarse * base, lit, dtype=dtype, dense_limit=dense_limit) if error_estimate else None
         t1 = time.perf_counter()
-        final = _prepare_on(scene, base, unshadowed_operator=unshadowed_operator, dtype=dtype,
-                            warm_start=warm_start, dense_limit=dense_limit, targets=targets)
+        final = _prepare_on(scene, base, lit, unshadowed_operator=unshadowed_operator, dtype=dtype, warm_start=warm_start,
+                            dense_limit=dense_limit)
         t2 = time.perf_counter()
         # padded on one device, then spread: one process and several agree to the bit (the estimate too)
         coarse = None if coarse is None else _spread(_sharing_shapes(coarse, final), spread)
         final = _spread(final, spread)
-        seconds = final.seconds if coarse is None else {"coarse": t1 - t0 + time.perf_counter() - t2, **final.seconds}
+        seconds = {**({} if coarse is None else {"coarse": t1 - t0 + time.perf_counter() - t2}), **lit.charged(final.seconds)}
         return dataclasses.replace(final, coarse=coarse, seconds=seconds)
     settings = REFINEMENT
     coarse_width = settings.coarse * base
-    coarse = _prepare_on(scene, coarse_width, dtype=dtype, devices=spread, dense_limit=dense_limit)
+    coarse = _prepare_on(scene, coarse_width, lit, dtype=dtype, devices=spread, dense_limit=dense_limit)
     plans = _refined(scene, coarse, base, coarse_width, settings)
     t1 = time.perf_counter()
-    final = _prepare_on(scene, coarse_width, plans, unshadowed_operator=unshadowed_operator,
+    final = _prepare_on(scene, coarse_width, lit, plans, unshadowed_operator=unshadowed_operator,
                         dtype=dtype, warm_start=warm_start, devices=spread, dense_limit=dense_limit)
-    seconds = {"refine": t1 - t0, **final.seconds}
+    seconds = {"refine": t1 - t0, **lit.charged(final.seconds)}
     return dataclasses.replace(final, coarse=coarse if error_estimate else None, seconds=seconds)
 
 
@@ -202,10 +204,11 @@ def _refined(scene: Scene, coarse: "Prepared", base: float, coarse_width: float,
     return refined_plans(plan_faces(scene, coarse_width)[0], coarse.mesh, eta, budget, settings)
 
 
-def _prepare_on(scene: Scene, width: float, plans: list[FacePlan] | None = None, *, unshadowed_operator: bool = False,
+def _prepare_on(scene: Scene, width: float, lit: TargetLight, plans: list[FacePlan] | None = None, *, unshadowed_operator: bool = False,
                 dtype: DTypeLike | None = None, warm_start: bool = False, devices: DeviceMesh | None = None, dense_limit: int | None = None,
-                targets: bool = True) -> "Prepared":  # long: the stages in order
-    """`prepare` on the mesh of `width` (or of `plans`, `mesh.build_mesh`); the operator's rows over the `devices` mesh."""
+                ) -> "Prepared":  # long: the stages in order
+    """`prepare` on the mesh of `width` (or of `plans`, `mesh.build_mesh`) for the targets of `lit`; the operator's
+    rows over the `devices` mesh."""
     clock = _Clock()
     scale = scene.length_scale
     mesh = build_mesh(scene, width, plans=plans)
@@ -217,9 +220,9 @@ def _prepare_on(scene: Scene, width: float, plans: list[FacePlan] | None = None,
     positions = mesh_positions(mesh)
     occluder_polys = [s.polyhedron for s in scene.solids]
     shadows = scene.solve.shadows
-    targets = scene_targets(scene, read=targets)
-    target_face, target_owner, covered = targets_on_faces(scene, mesh, targets)
-    direct_mesh, direct_targets = _direct_light(scene, mesh, positions, targets, target_owner, occluder_polys)
+    targets, direct_targets = lit.targets, lit.direct
+    target_face, _, covered = targets_on_faces(scene, mesh, targets)
+    direct_mesh = _direct_light(scene, mesh, positions, occluder_polys)
     clock.lap("direct")
 
     occluders = Occluders(occluder_polys)
@@ -271,9 +274,8 @@ def _spread(prepared: Prepared, devices: DeviceMesh | None) -> Prepared:
                                basis=replicate(prepared.basis, devices), device_mesh=devices, operator_unshadowed=None if alt is None else shard_operator(alt, devices))
 
 
-def _direct_light(scene: Scene, mesh: Mesh, positions: Float[NDArray, "n 3"], targets: Targets, target_owner: NDArray,
-                  occluders: list[ConvexPolyhedron]) -> tuple[DirectResult, DirectResult]:
-    """Direct illuminance with shadows (Appendix) at the mesh points and at the targets."""
+def _direct_light(scene: Scene, mesh: Mesh, positions: Float[NDArray, "n 3"], occluders: list[ConvexPolyhedron]) -> DirectResult:
+    """Direct illuminance with shadows (Appendix) at the mesh points, each varying cell's its mean over the cell."""
     scale, shadows = scene.length_scale, scene.solve.shadows
     mesh_owner = _owner_of_points(scene, mesh.surface)
     direct_mesh = direct_illuminance(positions, mesh.normals, scene.lights, occluders, owner=mesh_owner,
@@ -287,9 +289,7 @@ def _direct_light(scene: Scene, mesh: Mesh, positions: Float[NDArray, "n 3"], ta
     if mesh.n and L:
         per_light = mean_direct(mesh, np.asarray(direct_mesh.per_light).reshape(L, mesh.n), direct_at)
         direct_mesh = dataclasses.replace(direct_mesh, per_light=per_light, total=per_light.sum(axis=0))
-    direct_targets = direct_illuminance(targets.points, targets.normals, scene.lights, occluders, owner=target_owner,
-                                        length_scale=scale, shadows=shadows)
-    return direct_mesh, direct_targets
+    return direct_mesh
 
 
 def _model_arrays(mesh: Mesh, n_lights: int, T: int, direct_mesh: DirectResult, direct_targets: DirectResult, idx: NDArray,

@@ -26,6 +26,7 @@ gather, the others 0.24 % either way.
 from __future__ import annotations
 
 import dataclasses
+import time
 from typing import Sequence
 
 import numpy as np
@@ -33,13 +34,14 @@ import numpy as np
 from ._tolerance import TOL
 from ._types import Bool, Float, Int, NDArray
 from .gather import mesh_gather_matrix, visible_fraction
+from .lights import DirectResult, direct_illuminance
 from .linear import LINEAR_REACH, linear_near_field
 from .geometry import inside_polygon, points_inside
 from .mesh import Mesh, interpolation_cells, interpolation_weights, mesh_face_of
 from .scene import Scene, Surface
 from .visibility import Occluders, visibility_to_points
 
-__all__ = ["NEAR_SURFACE_CELLS", "Targets", "scene_targets", "targets_on_faces", "target_weights", "near_other_surface"]
+__all__ = ["NEAR_SURFACE_CELLS", "TargetLight", "Targets", "scene_targets", "target_light", "targets_on_faces", "target_weights", "near_other_surface"]
 
 #: a grid point closer than this many mesh widths (of its face) to another
 #: surface gathers instead of interpolating (see the module docstring).  One
@@ -89,10 +91,34 @@ def scene_targets(scene: Scene, *, read: bool = True) -> Targets:
     )
 
 
-def targets_on_faces(scene: Scene, mesh: Mesh, targets: Targets) -> tuple[Int[NDArray, " T"], Int[NDArray, " T"], Bool[NDArray, " T"]]:
+@dataclasses.dataclass(frozen=True, eq=False)
+class TargetLight:
+    """The targets and their direct light, which no mesh changes: one per `pipeline.prepare`, for all its passes."""
+
+    targets: Targets
+    direct: DirectResult
+    seconds: float
+
+    def charged(self, seconds: dict[str, float]) -> dict[str, float]:
+        """A pass's seconds with this direct light's added to its direct stage."""
+        return {**seconds, "direct": seconds.get("direct", 0.0) + self.seconds}
+
+
+def target_light(scene: Scene, *, read: bool) -> TargetLight:
+    """Direct illuminance with shadows (Appendix) at the targets (none unless `read`, `scene_targets`)."""
+    t0 = time.perf_counter()
+    targets = scene_targets(scene, read=read)
+    _, owner, _ = targets_on_faces(scene, None, targets)
+    direct = direct_illuminance(targets.points, targets.normals, scene.lights, [s.polyhedron for s in scene.solids], owner=owner,
+                                length_scale=scene.length_scale, shadows=scene.solve.shadows)
+    return TargetLight(targets, direct, time.perf_counter() - t0)
+
+
+def targets_on_faces(scene: Scene, mesh: Mesh | None, targets: Targets) -> tuple[Int[NDArray, " T"], Int[NDArray, " T"], Bool[NDArray, " T"]]:
     """(mesh face index or -1, owner solid or -1, covered) of each target: a target lies on a
     face when it is on the face's plane and inside its polygon (within ``TOL.on_face``)
-    and its normal looks the same way as the face's receiving side.
+    and its normal looks the same way as the face's receiving side.  Without a mesh
+    every mesh face index is -1 (the owners and covers are the geometry's alone).
 
     A target that looks into a solid (the floor under a desk, a sensor facing
     into a desk top) is `covered`: no light reaches it, and it must not
@@ -123,7 +149,8 @@ def targets_on_faces(scene: Scene, mesh: Mesh, targets: Targets) -> tuple[Int[ND
             if s_idx >= offset:
                 owner[inside] = s_idx - offset
             rows = np.flatnonzero(inside & ~covered)
-            face[rows] = mesh_face_of(mesh, np.full(len(rows), offsets[s_idx] + k), targets.points[rows])
+            if mesh is not None:
+                face[rows] = mesh_face_of(mesh, np.full(len(rows), offsets[s_idx] + k), targets.points[rows])
     return face, owner, covered
 
 
