@@ -30,7 +30,7 @@ from .nearfield import (
 )
 from .celldirect import cell_samples
 from .precision import default_float
-from .visibility import Occluders, segments_visible
+from .visibility import Occluders, pairs_visible, point_ends
 
 __all__ = ["gather_matrix", "mesh_gather_matrix", "visible_fraction", "VISIBLE_LEVEL", "FRACTION_FLOOR"]
 
@@ -145,7 +145,10 @@ def visible_fraction(occluders: Occluders, targets: Float[NDArray, "S 3"], mesh:
     # sample k of pair p: start[pj[p]] + k, for k < count[pj[p]]
     offset = np.arange(len(pair)) - np.repeat(np.cumsum(reps) - reps, reps)
     sample = start[pj][pair] + offset
-    seen = segments_visible(occluders, targets[ps[pair]], pts[sample], length_scale=length_scale)
+    # each target and sample point classified once as a segment end, not once per segment (`pairs_visible`)
+    ends = np.concatenate([targets, pts])
+    seen = pairs_visible(occluders, ends, ps[pair], s_count + sample, length_scale=length_scale,
+                         ends=point_ends(occluders, ends, length_scale=length_scale))
     w = wts[sample]
     total = np.bincount(pair, w, minlength=len(ps))
     part = np.bincount(pair, w * seen, minlength=len(ps))
