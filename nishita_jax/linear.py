@@ -24,7 +24,7 @@ from .celldirect import cell_triangles
 from .mesh import Mesh
 from .neighbours import pairs_between
 from .nearfield import NEAR_FIELD_CELLS, PAIR_CHUNK, NearField, mesh_positions, point_polygon_factor
-from .visibility import Occluders, segments_visible
+from .visibility import Occluders, pairs_visible, point_ends
 
 __all__ = ["LINEAR_REACH", "linear_reconstruction", "linear_near_field", "linear_operator_near"]
 
@@ -89,10 +89,14 @@ def _entries(receivers: Float[NDArray, "S 3"], normals: Float[NDArray, "S 3"], s
     q = start[pj][pair] + offset
     s_of, j_of = si[pair], pj[pair]
     f = point_polygon_factor(receivers[s_of], normals[s_of], tri[q], np.full(len(q), 3), length_scale=length_scale)
-    centre = tri[q].mean(axis=1)
+    centres = tri.mean(axis=1)
+    centre = centres[q]
     if occluders is not None and not occluders.empty:
         live = np.flatnonzero(f > 0.0)
-        seen = segments_visible(occluders, receivers[s_of[live]], centre[live], length_scale=length_scale)
+        # each receiver and triangle centre classified once as a segment end (`pairs_visible`)
+        ends = np.concatenate([receivers, centres])
+        seen = pairs_visible(occluders, ends, s_of[live], len(receivers) + q[live], length_scale=length_scale,
+                             ends=point_ends(occluders, ends, length_scale=length_scale))
         f[live[~seen]] = 0.0
     r = row_of[j_of]
     grids = mesh.faces
