@@ -470,8 +470,13 @@ def _planar_contour(p: NDArray, n_p: NDArray, frame: _Frame, poly2: NDArray, cou
 
 
 #: up to this many near occluders a point's visible part is found by inclusion-exclusion over
-#: convex clips (2^K - 1 of them); beyond, by the line arrangement of `_visible_chunk`
-INCLUSION_MAX = 3
+#: convex clips (at most 2^K - 1 of them, only those whose every subset meets); beyond, by the
+#: line arrangement of `_visible_chunk`.  Shadows on the source seldom overlap three at a
+#: time, so the clips are fewer than 2^K: by day in the computer room (a window for a
+#: source, 14 solids; 100 000 points of the camera's view) a point with 4 near occluders
+#: costs 130 us against the arrangement's 205, with 5 about the same (330-370 against 310),
+#: with 6 more (580 against 420)
+INCLUSION_MAX = 4
 
 
 def _inclusion_chunk(p: NDArray, n_p: NDArray, vertices: NDArray, frame: _Frame, parts: Sequence[ConvexPolyhedron | None],
@@ -488,13 +493,22 @@ def _inclusion_chunk(p: NDArray, n_p: NDArray, vertices: NDArray, frame: _Frame,
     poly2, count = _source_polygon(p, n_p, vertices, frame, scale, clip)
     regions = [_blocked_region(p, parts, sel[:, j], frame, scale) for j in range(sel.shape[1])]
     out = _planar_contour(p, n_p, frame, poly2, count, edge_terms)
-    # each intersection is its subset's last-but-one intersection clipped once more
-    meets: dict[tuple[int, ...], tuple[NDArray, NDArray]] = {(): (poly2, count)}
+    # each intersection is its subset's last-but-one intersection clipped once more, at the
+    # points where that one is not empty (rows): where two occluders' shadows on the source do
+    # not overlap, no superset of the pair is clipped or summed at all
+    meets: dict[tuple[int, ...], tuple[NDArray, NDArray, NDArray]] = {(): (poly2, count, np.flatnonzero(count > 0))}
     for size in range(1, len(regions) + 1):
         for subset in itertools.combinations(range(len(regions)), size):
-            cut, kept = _clip_by_region(*meets[subset[:-1]], regions[subset[-1]])
-            meets[subset] = cut, kept
-            out = out + (-1.0) ** size * _planar_contour(p, n_p, frame, cut, kept, edge_terms)
+            parent = meets.get(subset[:-1])
+            if parent is None or not len(parent[2]):
+                continue
+            poly, cnt, rows = parent
+            region = regions[subset[-1]]
+            cut, kept = _clip_by_region(poly, cnt, _HalfPlanes(region.lines[rows], region.valid[rows], region.ok[rows]))
+            live = np.flatnonzero(kept > 0)
+            meets[subset] = cut[live], kept[live], rows[live]
+            if len(live):
+                out[rows[live]] += (-1.0) ** size * _planar_contour(p[rows[live]], n_p[rows[live]], frame, cut[live], kept[live], edge_terms)
     return out
 
 
