@@ -23,8 +23,9 @@ the face's material or of the patch the point lies in; where a sample sees an
 area or polyhedron source in front of (or flush with) the surface, the
 source's own luminance is added (so luminaires show in the luminance view;
 the illuminance views show the surface behind them).  A pixel is the mean
-of its samples (a regular sub-grid: supersampling for anti-aliasing); a
-sample that meets nothing contributes 0.
+of its samples (a regular sub-grid: supersampling for anti-aliasing), by
+default only where its centre does not stand for it (`nishita_jax.supersample`);
+a sample that meets nothing contributes 0.
 """
 
 from __future__ import annotations

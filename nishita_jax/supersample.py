@@ -21,14 +21,15 @@ __all__ = ["SUPERSAMPLE", "EDGE_CONTRAST", "EDGE_FLOOR", "beside", "edge_pixels"
 #: pixels that need them ("edges", the default)
 SUPERSAMPLE = ("edges", "all")
 
-#: a bend of more than this fraction marks a pixel (`edge_pixels`, `mixed_pixels`): the
-#: midpoint rule's error on a pixel is about an eighth of the bend (a quadratic's), so the
-#: pixels left at their centre are within a fraction of a per cent of their mean, under
-#: one level of an 8-bit picture; a luminaire's or a hard shadow's edge bends by far more
+#: a bend of more than this fraction marks a pixel (`edge_pixels`, `mixed_pixels`): where the
+#: light is smooth, the centre is off the pixel's mean by about a twenty-fourth of the bend
+#: along each axis (a quadratic's), so the pixels left at their centre are within a fraction
+#: of a per cent of their mean (0.7 % at most in the computer room, night and day: one level
+#: of an 8-bit picture); a luminaire's or a hard shadow's edge bends by far more
 EDGE_CONTRAST = 0.02
 
-#: below this fraction of the picture's brightest value, differences do not count (invisible
-#: in 8 bits; without it the dark side of every shadow would be supersampled for noise-free zeros)
+#: below this fraction of the picture's brightest value, differences do not count: they are
+#: invisible in 8 bits, and relative to a value near 0 (an umbra) every difference is large
 EDGE_FLOOR = 1e-3
 
 
@@ -66,14 +67,15 @@ def edge_pixels(face: Int[NDArray, "H W"], seen: Float[NDArray, "H W C"], *, con
     return marked
 
 
-def mixed_pixels(centre_face: Int[NDArray, " P"], centre: Float[NDArray, "P C"], face: Int[NDArray, "P S"], seen: Float[NDArray, "P S C"],
-           least: Float[NDArray, " C"]) -> Bool[NDArray, " P"]:
+def mixed_pixels(centre_face: Int[NDArray, " P"], centre: Float[NDArray, "P C"], face: Int[NDArray, "P S"],
+                 seen: Float[NDArray, "P S C"], least: Float[NDArray, " C"]) -> Bool[NDArray, " P"]:
     """(P,) bool: the centre did not stand for the pixel after all: its samples meet another
-    face, or their mean differs from the centre as `edge_pixels` counts a bend."""
+    face, or their mean is off the centre by more than `EDGE_CONTRAST` of the larger (and
+    by more than `least`, per column)."""
     mean = seen.mean(axis=1)
     step = np.abs(mean - centre)
-    return np.any(face != centre_face[:, None], axis=1) | np.any((step > EDGE_CONTRAST * np.fmax(np.abs(mean), np.abs(centre)))
-                                                                    & (step > least), axis=1)
+    off = (step > EDGE_CONTRAST * np.fmax(np.abs(mean), np.abs(centre))) & (step > least)
+    return np.any(face != centre_face[:, None], axis=1) | np.any(off, axis=1)
 
 
 def beside(marked: Bool[NDArray, "H W"]) -> Bool[NDArray, "H W"]:
