@@ -116,3 +116,17 @@ def test_solve_writes_total_error_after_total(tmp_path, scene):
     assert len(errors) == 4 + 6 * 4 and np.all(np.isfinite(errors)) and np.all(errors >= 0.0)
     sensors = json.loads(out_json.read_text())["sensors"]
     assert [s["total_error"] for s in sensors] == pytest.approx(errors[:4].tolist(), rel=0, abs=0)
+
+
+@pytest.mark.parametrize("refine", [False, True])
+def test_a_job_without_targets_solves_the_same_mesh(refine):
+    # render prepares with targets=False: the mesh's answer is the same to the bit, and only a
+    # refined mesh (which the targets steer) keeps them
+    scene = loads_scene(ROOM.replace("[room]", f"[mesh]\nrefine = {str(refine).lower()}\nwidth = 0.4\n\n[room]"))
+    full = prepare(scene, error_estimate=True)
+    bare = prepare(scene, error_estimate=True, targets=False)
+    np.testing.assert_array_equal(np.asarray(evaluate(bare).mesh_indirect), np.asarray(evaluate(full).mesh_indirect))
+    assert len(bare.targets.points) == (len(full.targets.points) if refine else 0)
+    # the targets' direct light is computed once for both passes: the coarse one reads the same
+    assert full.coarse.targets is full.targets
+    np.testing.assert_array_equal(np.asarray(full.coarse.arrays.direct_targets), np.asarray(full.arrays.direct_targets))
