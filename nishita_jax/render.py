@@ -50,7 +50,7 @@ from .lights import DirectResult, Light, direct_illuminance
 from .mesh import Mesh
 from .rays import DEFAULT_CHUNK, Hit, camera_rays, cast_rays
 from .scene import Camera, Scene
-from .supersample import SUPERSAMPLE, beside, edge_pixels, floors, mixed_pixels
+from .supersample import EDGES_FROM_RAYS, SUPERSAMPLE, beside, edge_pixels, floors, mixed_pixels
 
 __all__ = [
     "Picture",
@@ -493,36 +493,36 @@ def render(
     mode = camera.supersample if supersample is None else supersample
     if mode not in SUPERSAMPLE:
         raise ArgumentError(f"supersample must be one of {', '.join(SUPERSAMPLE)}; got {mode!r}")
-    out, edges = _shade_pixels(light, camera, shape, mode, seconds, max(1, int(chunk)), progress)
+    out, edges, rays = _shade_pixels(light, camera, shape, mode, seconds, max(1, int(chunk)), progress)
     t0 = time.perf_counter()
     fields = _pixels(out, shape)
     rgb, scale = pictures.compose(fields, view, isolux=isolux)
     seconds["compose"] = time.perf_counter() - t0
     seconds["total"] = time.perf_counter() - t_start
-    metadata = {**_metadata(scene, camera, samples, view, scale, seconds), "supersample": mode,
-                "supersampled_pixels": int(edges), "rays": int(shape[0] * shape[1] + edges * samples if mode == "edges" and samples > 1
-                                                              else shape[0] * shape[1] * samples)}
+    metadata = {**_metadata(scene, camera, samples, view, scale, seconds), "supersample": mode, "supersampled_pixels": edges,
+                "rays": rays}
     return Picture(rgb=rgb, view=view, metadata=metadata, **fields)
 
 
 def _shade_pixels(light: _Light, camera: Camera, shape: tuple[int, int, int], mode: str, seconds: dict[str, float], chunk: int,
-                  progress: bool | None) -> tuple[_Samples, int]:
-    """Every pixel's samples (H * W * samples, pixel-major) and how many pixels got their sub-grid.
+                  progress: bool | None) -> tuple[_Samples, int, int]:
+    """Every pixel's samples (H * W * samples, pixel-major), how many pixels got their sub-grid, and the rays traced.
 
-    "all": every sample traced.  "edges": the pixels' centres first, then the
+    "all" (and a picture of at most `EDGES_FROM_RAYS` rays): every
+    sample traced.  "edges": the pixels' centres first, then the
     sub-grids of the pixels that `nishita_jax.supersample` marks, the same
     rays as "all" (so those pixels are the same to the bit); every other
     pixel's samples are its centre's.
     """
     h, w, samples = shape
     with_free, with_colour = light.unshadowed is not None, light.colour is not None
-    if mode == "all" or samples == 1:
+    if mode == "all" or samples == 1 or h * w * samples <= EDGES_FROM_RAYS:
         t0 = time.perf_counter()
         origins, directions = camera_rays(camera, samples)
         seconds["rays"] += time.perf_counter() - t0
         out = _Samples.empty(len(origins), with_free, with_colour)
         _shade_all(light, origins, directions, out, seconds, chunk, progress)
-        return out, h * w if samples > 1 else 0
+        return out, h * w if samples > 1 else 0, len(origins)
     t0 = time.perf_counter()
     origins, directions = camera_rays(camera, 1)  # one sample per pixel: its centre
     seconds["rays"] += time.perf_counter() - t0
@@ -550,7 +550,7 @@ def _shade_pixels(light: _Light, camera: Camera, shape: tuple[int, int, int], mo
         mixed[pixels] = mixed_pixels(first.face[pixels], seen[pixels], sub.face.reshape(-1, samples),
                                      sub.seen().reshape(len(pixels), samples, -1), least)
         todo = beside(mixed.reshape(h, w)) & ~done
-    return out, int(done.sum())
+    return out, int(done.sum()), h * w + int(done.sum()) * samples
 
 
 def _shade_all(light: _Light, origins: NDArray, directions: NDArray, out: _Samples, seconds: dict[str, float], chunk: int,

@@ -15,11 +15,16 @@ import numpy as np
 
 from ._types import Bool, Float, Int, NDArray
 
-__all__ = ["SUPERSAMPLE", "EDGE_CONTRAST", "EDGE_FLOOR", "beside", "edge_pixels", "floors", "mixed_pixels"]
+__all__ = ["SUPERSAMPLE", "EDGES_FROM_RAYS", "EDGE_CONTRAST", "EDGE_FLOOR", "beside", "edge_pixels", "floors", "mixed_pixels"]
 
 #: ``[camera] supersample``: every pixel gets its ``samples`` rays ("all"), or only the
 #: pixels that need them ("edges", the default)
 SUPERSAMPLE = ("edges", "all")
+
+#: "edges" traces every sub-grid in a picture of at most this many rays: it finds edges by
+#: comparing a pixel's centre with its neighbours', which sees little in a thumbnail (a 1 x 1
+#: picture has no neighbour at all), and such a picture costs little either way
+EDGES_FROM_RAYS = 1 << 16
 
 #: a bend of more than this fraction marks a pixel (`edge_pixels`, `mixed_pixels`): where the
 #: light is smooth, the centre is off the pixel's mean by about a twenty-fourth of the bend

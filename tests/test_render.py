@@ -636,8 +636,14 @@ def test_edge_pixels_marks_both_sides_of_a_step_and_nothing_on_a_smooth_ramp():
     assert marked[:, 5:7].all() and not marked[:, 7:].any()
 
 
+@pytest.fixture
+def edges_at_any_size(monkeypatch):
+    """These pictures are below `supersample.EDGES_FROM_RAYS`: let "edges" look for edges anyway."""
+    monkeypatch.setattr(R, "EDGES_FROM_RAYS", 0)
+
+
 @pytest.mark.parametrize("direct_kind", direct_fns())
-def test_edges_supersampling_traces_edge_pixels_as_all_does_and_the_rest_at_their_centre(direct_kind):
+def test_edges_supersampling_traces_edge_pixels_as_all_does_and_the_rest_at_their_centre(direct_kind, edges_at_any_size):
     box = (np.array([2.8, 1.3, 1.3]), np.array([3.2, 1.7, 1.7]))
     light = np.array([2.0, 0.5, 1.5])
     scene = wall_scene(solids=[box], light=light, samples=4, width=48, height=36)
@@ -664,7 +670,7 @@ def test_edges_supersampling_traces_edge_pixels_as_all_does_and_the_rest_at_thei
     assert full.metadata["supersampled_pixels"] == 48 * 36 and centre.metadata["supersampled_pixels"] == 0
 
 
-def test_an_edge_between_two_centres_is_followed_from_the_pixels_beside_it():
+def test_an_edge_between_two_centres_is_followed_from_the_pixels_beside_it(edges_at_any_size):
     # a small bright source seen at the wall: its rim passes between pixel centres, so the first
     # pass's centres miss part of it; the pixels beside every mixed sub-grid are traced in turn
     from nishita_jax.scene import AreaLight
@@ -702,3 +708,14 @@ def test_the_supersample_key_is_read_checked_and_written():
         scene_from_dict(table)
     with pytest.raises(ArgumentError, match="supersample"):
         R.render(scene, None, None, direct_fn=make_fake_direct(), supersample="some")
+
+
+def test_a_small_picture_gets_every_sub_grid():
+    # a thumbnail: its centres have too few neighbours to show an edge (a 1 x 1 picture none)
+    box = (np.array([2.8, 1.3, 1.3]), np.array([3.2, 1.7, 1.7]))
+    for w, h in ((1, 1), (2, 2), (24, 18)):
+        scene = wall_scene(solids=[box], samples=4, width=w, height=h, supersample="edges")
+        edges = R.render(scene, None, None, direct_fn=make_fake_direct([box]))
+        full = R.render(scene, None, None, direct_fn=make_fake_direct([box]), supersample="all")
+        np.testing.assert_array_equal(edges.illuminance, full.illuminance)
+        assert edges.metadata["supersampled_pixels"] == w * h and edges.metadata["rays"] == 4 * w * h
