@@ -496,7 +496,8 @@ def _inclusion_chunk(p: NDArray, n_p: NDArray, vertices: NDArray, frame: _Frame,
     # each intersection is its subset's last-but-one intersection clipped once more, at the
     # points where that one is not empty (rows): where two occluders' shadows on the source do
     # not overlap, no superset of the pair is clipped or summed at all
-    meets: dict[tuple[int, ...], tuple[NDArray, NDArray, NDArray]] = {(): (poly2, count, np.flatnonzero(count > 0))}
+    rows0 = np.flatnonzero(count > 0)
+    meets: dict[tuple[int, ...], tuple[NDArray, NDArray, NDArray]] = {(): (poly2[rows0], count[rows0], rows0)}
     for size in range(1, len(regions) + 1):
         for subset in itertools.combinations(range(len(regions)), size):
             parent = meets.get(subset[:-1])

@@ -775,3 +775,27 @@ def test_both_exact_paths_match_the_reference(monkeypatch, rng, inclusion_max):
     res, free, ref = run_area(ceiling_lamp(1.5, 2.5, 1.2, 1.8), SHELVES, pts, UP)
     assert_close(res.total, ref, free)
     assert res.penumbra[0] > 0
+
+
+def test_inclusion_exclusion_with_points_whose_source_is_empty(rng):
+    # regression: the pruned inclusion-exclusion indexed its first clips by the points whose
+    # horizon-clipped source is not empty while handing them every point's polygon (a crash
+    # on the annual furnished room, where the window's ground part is empty for some points)
+    import nishita_jax.penumbra as P
+
+    src = ceiling_lamp(1.5, 2.5, 1.2, 1.8)
+    boxes = SHELVES[:3] + [DESK]
+    solids = [box_polyhedron(lo, hi) for lo, hi in boxes]
+    pts = np.c_[rng.uniform(0.6, 3.4, 16), rng.uniform(0.6, 2.4, 16), rng.uniform(0.1, 1.5, 16)]
+    normals = np.tile(UP, (16, 1))
+    normals[::3] = -UP  # these face away from the lamp: an empty source
+    near = np.ones((16, len(solids)), dtype=bool)
+    e = P.visible_polygon_illuminance(pts, normals, np.asarray(src, float), 1000.0, solids, near, length_scale=SCALE)
+    planes = [_planes_of(_box_vertices(lo, hi)) for lo, hi in boxes]
+    ref = np.array([ref_area(pts[i], normals[i], src, planes, 1000.0) for i in range(16)])
+    np.testing.assert_array_equal(e[::3], 0.0)
+    lit = np.flatnonzero(ref > 0.0)
+    free = AreaLight(np.asarray(src, float), 1000.0).illuminance(pts, normals)
+    assert len(lit) >= 5 and np.any(ref[lit] < 0.99 * free[lit])  # penumbrae among them
+    np.testing.assert_allclose(e, ref, rtol=1e-9, atol=1e-12 * ref.max())
+    assert P.INCLUSION_MAX >= len(solids)  # the path under test
