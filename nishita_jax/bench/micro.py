@@ -399,9 +399,11 @@ def suite_render(bench: Bench, example: str = "computer-room") -> None:
     render(small, mesh, values, samples=1, progress=False)  # warms up imports and first-call costs
     pic = render(scene, mesh, values, samples=samples, progress=False)
     sec = pic.metadata["seconds"]
-    rays = width * height * samples
+    # the rays traced: with supersample "edges", the centres and the sub-grids of the edge pixels
+    rays = int(pic.metadata["rays"])
     rows = [{"stage": stage, "seconds": sec[stage], "rays/s": rays / max(sec[stage], 1e-12)} for stage in ("rays", "direct", "indirect", "shading", "compose")]
     rows.append({"stage": "total", "seconds": sec["total"], "rays/s": rays / sec["total"]})
-    bench.table(f"render {example!r}: {width} x {height} x {samples} samples, mesh {mesh.n} points (built in {t_mesh:.3f} s)", rows)
+    bench.table(f"render {example!r}: {width} x {height} x {samples} samples, {rays} rays traced (supersample {pic.metadata['supersample']!r}, "
+                f"{pic.metadata['supersampled_pixels']} pixels supersampled), mesh {mesh.n} points (built in {t_mesh:.3f} s)", rows)
     bench.say(f"render: pixels with a surface {np.mean(pic.face_id >= 0):.1%}; illuminance min/mean/max {pic.illuminance.min():.1f} / "
               f"{pic.illuminance.mean():.1f} / {pic.illuminance.max():.1f} lux")
