@@ -41,7 +41,7 @@ import numpy as np
 from ._tolerance import TOL
 from .budget import Progress
 from .colour import luminance
-from ._types import Bool, Float, Int, NDArray
+from ._types import Float, Int, NDArray
 from .errors import ArgumentError
 from .geometry import inside_polygon, polygon_normal
 from . import mesh as mesh_lookup
