@@ -33,9 +33,9 @@ Warm start.  Each evaluation's series starts from the Galerkin guess of
 given here is prepared with it; ``prepare(scene, warm_start=True)``
 otherwise): 2-3 products with G instead of ~10.  Its derivatives are those
 of the guess and the bounces taken, which sum the guess's residual to the
-series' tolerance; in the survey room the fitted reflectances land within
-1e-4 of a fit on the converged sum (a linear solve), the cold series' within
-6e-4.
+series' tolerance.  Fitted to readings of the converged sum (a linear
+solve) in the furnished room of ``tests/test_fit.py``, the reflectances land
+within 9e-5 of the truth, the cold series' within 1.4e-3 (that test pins it).
 
 Bounds.  A reflectance must stay in (0, 1) and a light scale above 0; the
 solver works on unbounded variables z = logit(rho) and u = log(c), and the

@@ -367,8 +367,7 @@ def _write_ies(folder: str, part: RadianceLight) -> str:
     else:
         assert part.ies_text is not None
         content, name = part.ies_text
-        with open(os.path.join(folder, name), "w", encoding="latin-1") as fh:
-            fh.write(content)
+        _write_text(folder, name, content, encoding="latin-1")
     return os.path.join(folder, name)
 
 
@@ -425,8 +424,8 @@ def _glazing(scene: Scene, out: list[str]) -> tuple[dict[str, list[NDArray]], di
     return holes, modifiers
 
 
-def _write_text(folder: str, name: str, text: str) -> str:
-    with open(os.path.join(folder, name), "w") as fh:
+def _write_text(folder: str, name: str, text: str, encoding: str = "utf-8") -> str:
+    with open(os.path.join(folder, name), "w", encoding=encoding) as fh:
         fh.write(text)
     return os.path.join(folder, name)
 
