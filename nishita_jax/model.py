@@ -1,6 +1,6 @@
 """The JAX model of one prepared scene: its geometry-only arrays and the pure function of the
 reflectances and light scales that `evaluate`, `fit` and `batch` run (jitted, vmapped,
-differentiated); and the one rule by which a coarse pass shares the final pass's compiled kernel.
+differentiated).
 """
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from .formfactor import AbstractFormFactors, DenseFormFactors
 from .solve import InterreflectionSolution, LinearSolve, Series, solve_interreflection
 from .warmstart import ReflectanceBasis, basis_guess
 
-__all__ = ["Method", "ModelArrays", "illuminance_model", "padded_like", "warm_started", "SHARE_SHAPES_MAX_POINTS"]
+__all__ = ["Method", "ModelArrays", "illuminance_model", "warm_started"]
 
 
 #: how the interreflection is summed: the bounce series (eqs. 8-9) or the linear solve
@@ -66,49 +66,3 @@ def illuminance_model(arrays: ModelArrays, operator: AbstractFormFactors, rho_ma
     if arrays.gather_rows.shape[0]:
         ind_t = ind_t.at[arrays.gather_targets].set(arrays.gather_rows @ (rho * sol.total))
     return sol.total, e0, direct_t, ind_t, sol
-
-
-#: the coarse pass takes the final pass's shapes up to this many mesh points (a dense
-#: operator of 6 000 points is 0.29 GB, held twice then); beyond, the compilation the
-#: sharing saves (about 2 s with an empty cache) is small beside the job
-SHARE_SHAPES_MAX_POINTS = 6000
-
-
-def padded_like(a: ModelArrays, coarse_op: AbstractFormFactors, b: ModelArrays, final_op: AbstractFormFactors, warm: bool
-                ) -> tuple[ModelArrays, DenseFormFactors] | None:
-    """A coarse pass's model's arrays zero-padded to the final pass's shapes, so that
-    its evaluation runs the kernel compiled for the final one instead of tracing and compiling
-    a second (about 2 s of a cold solve with an empty compilation cache).
-
-    Padded points have no direct light and no form factors: their illuminance stays 0 and the
-    series' max norms, so every value at the real points, are those of the unpadded pass (to
-    rounding: 1e-16 relative). Extra gather rows repeat the last one (the same target set
-    twice to the same value). Where shapes cannot be matched (tiled operators, a coarse pass
-    that gathers more targets, a large mesh, a warm-started final pass) the answer is None.
-    """
-    n, m = a.direct_mesh.shape[1], b.direct_mesh.shape[1]
-    tg, tf = a.gather_rows.shape[0], b.gather_rows.shape[0]
-    if not (isinstance(coarse_op, DenseFormFactors) and isinstance(final_op, DenseFormFactors)) or warm \
-            or not 0 < n <= m <= SHARE_SHAPES_MAX_POINTS or tg > tf or (tg == 0) != (tf == 0) \
-            or coarse_op.matrix.dtype != final_op.matrix.dtype or a.direct_targets.shape != b.direct_targets.shape:
-        return None
-    pad, extra = m - n, tf - tg
-
-    def padded(x: AnyArray, widths: tuple[tuple[int, int], ...]) -> Array:
-        # in NumPy: a jnp.pad would compile a small kernel of its own for each shape
-        return jnp.asarray(np.pad(np.asarray(x), widths), dtype=x.dtype)
-
-    rows = np.asarray(a.gather_rows)
-    idx = np.asarray(a.gather_targets)
-    arrays = ModelArrays(
-        direct_mesh=padded(a.direct_mesh, ((0, 0), (0, pad))),
-        point_material=padded(a.point_material, ((0, pad),)),
-        direct_targets=a.direct_targets,
-        bilinear_index=a.bilinear_index,
-        bilinear_weight=a.bilinear_weight,
-        gather_rows=padded(np.concatenate([rows, np.repeat(rows[-1:], extra, axis=0)]), ((0, 0), (0, pad))),
-        gather_targets=jnp.asarray(np.concatenate([idx, np.repeat(idx[-1:], extra)]), dtype=a.gather_targets.dtype),
-    )
-    # the final's static statistics too: they are part of the compiled kernel's key (the
-    # coarse pass's own stay in its `stats`, which the summary reads)
-    return arrays, DenseFormFactors(matrix=padded(coarse_op.matrix, ((0, pad), (0, pad))), info=final_op.info)

@@ -39,7 +39,7 @@ from .geometry import ConvexPolyhedron
 from .hierarchy import hierarchical_links, hierarchical_operator
 from .lights import DirectResult, direct_illuminance
 from .mesh import Mesh, build_mesh
-from .model import Method, ModelArrays, illuminance_model, padded_like, warm_started
+from .model import Method, ModelArrays, illuminance_model, warm_started
 from .refine import REFINEMENT, Refinement, importance, node_count, node_variation, proximity, refined_plans
 from .nearfield import mesh_positions
 from .precision import check_float, default_float
@@ -48,6 +48,7 @@ from .scene import MeshSettings, Scene
 from .subsurfaces import FacePlan, default_width, plan_faces
 from .sensors import TargetLight, Targets, target_light, target_weights, targets_on_faces
 from .solve import RESULTS, LinearSolve, Series, result_name
+from .twogrid import aggregate
 from .stats import JSONValue, Skipped, TargetCounts, WarmStartStats, plain, stage_summary
 from .visibility import Occluders, PackedVisibility, visibility_matrix
 from .warmstart import ReflectanceBasis, reflectance_basis
@@ -139,8 +140,8 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
     guess: 2-3 products with G instead of about 10, for loops such as a fit.
     error_estimate: keep a coarser solution beside the final one, whose
     difference is `Result.target_error` (default: when refining, where the
-    coarse pass is there anyway; a uniform mesh then adds one at twice its
-    width).
+    coarse pass is there anyway; on a uniform mesh it is the final mesh's
+    cells grouped two by two, `twogrid.aggregate`).
     devices: spread the operator's rows over this many devices (a count or
     "all", `devices.device_mesh`; default one): every later solve on the
     result runs sharded, with the one-device numbers to rounding.
@@ -164,16 +165,14 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
     lit = target_light(scene, read=targets or bool(refine))
     t0 = time.perf_counter()
     if not refine:
-        # the same coarse pass as refinement's: error_estimate_of is calibrated on that ratio
-        coarse = _prepare_on(scene, REFINEMENT.coarse * base, lit, dtype=dtype, dense_limit=dense_limit) if error_estimate else None
-        t1 = time.perf_counter()
         final = _prepare_on(scene, base, lit, unshadowed_operator=unshadowed_operator, dtype=dtype, warm_start=warm_start,
                             dense_limit=dense_limit)
-        t2 = time.perf_counter()
-        # padded on one device, then spread: one process and several agree to the bit (the estimate too)
-        coarse = None if coarse is None else _spread(_sharing_shapes(coarse, final), spread)
         final = _spread(final, spread)
-        seconds = {**({} if coarse is None else {"coarse": t1 - t0 + time.perf_counter() - t2}), **lit.charged(final.seconds)}
+        t1 = time.perf_counter()
+        # the coarse solution on the final mesh's geometry (twogrid): no second mesh, light or operator
+        coarse = None if not error_estimate else dataclasses.replace(
+            final, operator=aggregate(final.mesh, final.operator), operator_unshadowed=None, basis=None)
+        seconds = {**({} if coarse is None else {"coarse": time.perf_counter() - t1}), **lit.charged(final.seconds)}
         return dataclasses.replace(final, coarse=coarse, seconds=seconds)
     settings = REFINEMENT
     coarse_width = settings.coarse * base
@@ -184,12 +183,6 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
                         dtype=dtype, warm_start=warm_start, devices=spread, dense_limit=dense_limit)
     seconds = {"refine": t1 - t0, **lit.charged(final.seconds)}
     return dataclasses.replace(final, coarse=coarse if error_estimate else None, seconds=seconds)
-
-
-def _sharing_shapes(coarse: Prepared, final: Prepared) -> Prepared:
-    """The coarse pass on the final pass's shapes where `model.padded_like` can match them."""
-    shared = padded_like(coarse.arrays, coarse.operator, final.arrays, final.operator, warm=final.basis is not None)
-    return coarse if shared is None else dataclasses.replace(coarse, arrays=shared[0], operator=shared[1])
 
 
 def _refined(scene: Scene, coarse: "Prepared", base: float, coarse_width: float, settings: Refinement) -> list[FacePlan]:
@@ -547,8 +540,8 @@ def _worst(result: RESULTS) -> str:
     return "successful"
 
 
-#: the estimate is this many times the change from the coarse pass (`Refinement.coarse`, twice the
-#: width) to the final mesh ...
+#: the estimate is this many times the change from the coarse solution (twice the width: the
+#: final mesh's two-grid one, `twogrid`, or a refined mesh's first pass) to the final one ...
 ERROR_SAFETY = 2.0
 #: ... plus this fraction of the indirect illuminance
 ERROR_FLOOR = 0.01
@@ -560,10 +553,11 @@ def error_estimate_of(fine: Float[NDArray, " T"], coarse: Float[NDArray, " T"], 
     The mesh's error falls about as its width (first order, as the
     benchmark rooms' convergence against path-traced references shows), so
     the error at width W is about the change from 2W to W.  Convergence is
-    not monotone point by point (a node moving across an edge), so the
-    change alone covers only 51-85 % of the points on the benchmark rooms; the
-    floor, a percent of the indirect light, brings that to 94-100 % (README,
-    "Accuracy").  The direct part is exact and adds nothing.
+    not monotone point by point (a node moving across an edge), so against
+    the stored references of the benchmark rooms the change alone covers 65-83 %
+    of the points (22 % in the closed room, whose errors are tiny) and the
+    floor alone, a percent of the indirect light, 87-100 %; together
+    98-100 % (README, "Accuracy").  The direct part is exact and adds nothing.
     """
     return ERROR_SAFETY * np.abs(np.asarray(fine) - np.asarray(coarse)) + ERROR_FLOOR * np.abs(np.asarray(indirect))
 

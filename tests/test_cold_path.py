@@ -176,30 +176,6 @@ def test_compilation_cache_goes_where_the_variable_says(tmp_path, monkeypatch):
         jax.config.update("jax_compilation_cache_dir", before)
 
 
-def test_the_coarse_error_pass_runs_the_final_pass_kernel(monkeypatch):
-    from nishita_jax import enable_float64, loads_scene
-    from nishita_jax import model, pipeline
-
-    enable_float64()
-    scene = loads_scene(BOX.replace("width = 0.5", "width = 0.7"))  # shapes no other test compiles
-    traced = []
-    real = model.solve_interreflection  # what the jitted model (model.illuminance_model) calls
-
-    def counting(*args, **kwargs):
-        traced.append(1)  # runs once per trace of the jitted model, never per call of a compiled one
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(model, "solve_interreflection", counting)
-    prepared = pipeline.prepare(scene, error_estimate=True)
-    assert prepared.coarse.mesh.n < prepared.mesh.n
-    result = pipeline.evaluate(prepared)
-    assert len(traced) == 1  # the coarse pass, padded to the final's shapes, compiled nothing
-    # and it gives what the coarse pass gives on its own, unpadded
-    alone = pipeline.evaluate(pipeline.prepare(scene, width=2 * 0.7, error_estimate=False))
-    expected = pipeline.error_estimate_of(result.target_total, alone.target_total, result.target_indirect)
-    np.testing.assert_allclose(result.target_error, expected, rtol=1e-12, atol=1e-12)
-
-
 def test_hull_planes_of_a_penumbra_volume_with_coplanar_points():
     # a desk under a quad source, stretched from each source corner as `shadows.shadow_volumes`
     # does: the tips of parallel edges are coplanar in fours and eights
