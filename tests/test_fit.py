@@ -274,6 +274,24 @@ def test_the_residual_closes_over_no_array():
         assert f.__code__.co_freevars == (), f
 
 
+def test_the_value_and_jacobian_trace_the_model_once():
+    # the model is a whole bounce series: tracing it a second time for the value doubled the
+    # cost of every Levenberg-Marquardt step (XLA does not merge two while loops)
+    import jax.numpy as jnp
+
+    calls = []
+
+    def model(x, y):
+        calls.append(1)
+        return jnp.stack([x[0] * y[0], x[1] + y[0] ** 2, x[0] * x[1] * y[1]])
+
+    value, (ja, jb) = F._value_and_jacobian(model, jnp.array([1.0, 2.0]), jnp.array([3.0, 4.0]))
+    assert len(calls) == 1
+    np.testing.assert_allclose(value, [3.0, 11.0, 8.0])
+    np.testing.assert_allclose(ja, [[3.0, 0.0], [0.0, 1.0], [8.0, 4.0]])
+    np.testing.assert_allclose(jb, [[1.0, 0.0], [6.0, 0.0], [0.0, 2.0]])
+
+
 # ----------------------------------------------------------------------------- gradients
 
 
