@@ -69,6 +69,11 @@ for name, method in (("series", None), ("linear", LinearSolve())):
     out[name] = max(rel(r4.target_total, r1.target_total), rel(r4.mesh_total, r1.mesh_total))
 out["dense_transpose"] = rel(four.operator.rmatvec(x), one.operator.rmatvec(x))
 
+# the error estimate's two-grid pass wraps the sharded operator
+e1 = pipeline.evaluate(pipeline.prepare(scene, error_estimate=True))
+e4 = pipeline.evaluate(pipeline.prepare(scene, error_estimate=True, devices=4))
+out["error_estimate"] = rel(e4.target_error, e1.target_error)
+
 # 6 members on 4 devices: padded to 8
 rho = np.random.default_rng(1).uniform(0.05, 0.9, (6, len(one.material_names)))
 out["batch"] = rel(solve_batch(one, rho, devices=4).target_total, solve_batch(one, rho).target_total)
