@@ -6,10 +6,9 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax.numpy as jnp
-import numpy as np
 
-from ._types import AnyArray, Array, Float, Int
-from .formfactor import AbstractFormFactors, DenseFormFactors
+from ._types import Array, Float, Int
+from .formfactor import AbstractFormFactors
 from .solve import InterreflectionSolution, LinearSolve, Series, solve_interreflection
 from .warmstart import ReflectanceBasis, basis_guess
 

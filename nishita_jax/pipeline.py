@@ -161,9 +161,9 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
         error_estimate = bool(refine)
     base = default_width(scene) if given is None else MeshSettings(width=given).width
     assert base is not None
-    # what no mesh changes (the targets' direct light) once for both passes, charged to the final one's direct stage
+    # what no mesh changes (the targets' direct light) once, for both passes of a refined mesh too,
+    # charged to the final one's direct stage
     lit = target_light(scene, read=targets or bool(refine))
-    t0 = time.perf_counter()
     if not refine:
         final = _prepare_on(scene, base, lit, unshadowed_operator=unshadowed_operator, dtype=dtype, warm_start=warm_start,
                             dense_limit=dense_limit)
@@ -174,6 +174,7 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
             final, operator=aggregate(final.mesh, final.operator), operator_unshadowed=None, basis=None)
         seconds = {**({} if coarse is None else {"coarse": time.perf_counter() - t1}), **lit.charged(final.seconds)}
         return dataclasses.replace(final, coarse=coarse, seconds=seconds)
+    t0 = time.perf_counter()
     settings = REFINEMENT
     coarse_width = settings.coarse * base
     coarse = _prepare_on(scene, coarse_width, lit, dtype=dtype, devices=spread, dense_limit=dense_limit)
