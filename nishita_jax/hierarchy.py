@@ -45,6 +45,7 @@ import numpy as np
 from numpy.typing import DTypeLike
 
 from ._tolerance import TOL
+from .budget import Progress
 from ._types import AnyArray, Array, Bool, Float, Int, NDArray
 from .errors import ArgumentError
 from .formfactor import AbstractFormFactors, FormFactorStats
@@ -392,8 +393,14 @@ def links_of(tree: ClusterTree, positions: Float[NDArray, "n 3"], normals: Float
     # the cores, and the links, sorted at the end, do not depend on their order
     starts = range(0, n, chunk)
     workers = max(1, min(int(workers) if workers is not None else (os.cpu_count() or 1), len(starts)))
+    # a floor's links take minutes: say how far they are (on the command line, after a second)
+    progress = Progress(f"hierarchical links of {n} points", n, quiet=1.0)
+    parts = []
     with concurrent.futures.ThreadPoolExecutor(workers) if workers > 1 else contextlib.nullcontext() as pool:
-        parts = list(pool.map(one_chunk, starts) if pool is not None else map(one_chunk, starts))
+        for t0, part in zip(starts, pool.map(one_chunk, starts) if pool is not None else map(one_chunk, starts)):
+            parts.append(part)
+            progress.update(min(n, t0 + chunk))
+    progress.close()
     rows = [x for p in parts for x in p[0]]
     nodes = [x for p in parts for x in p[1]]
     factors = [x for p in parts for x in p[2]]
