@@ -154,7 +154,8 @@ def _value_and_jacobian(f, a, b, *, pack: bool = False):
     One pass: the value rides along as the auxiliary output.  Called once and returned twice:
     `lambda x, y: (g(x, y), g(x, y))` traced the series a second time for the value, which XLA
     does not merge, and each product with G reads all of G whether it carries one vector or
-    the Jacobian's six (the survey's warm fit took 0.66-0.83 s so, 0.38-0.45 s now).
+    the value and every direction of the Jacobian together (the survey's warm fit took
+    0.66-0.83 s so, 0.38-0.45 s now).
     """
     g = (lambda x, y: f((x, y))) if pack else f
 

@@ -45,8 +45,8 @@ import numpy as np
 from numpy.typing import DTypeLike
 
 from ._tolerance import TOL
-from .budget import Progress
 from ._types import AnyArray, Array, Bool, Float, Int, NDArray
+from .budget import Progress
 from .errors import ArgumentError
 from .formfactor import AbstractFormFactors, FormFactorStats
 from .precision import check_float
