@@ -8,6 +8,8 @@ import math
 import numpy as np
 import pytest
 
+from helpers import unchecked
+
 from nishita_jax.bench.accuracy import accuracy_figures, reference_values
 from nishita_jax.bench.references import (
     REFERENCE_ROOMS,
@@ -83,6 +85,12 @@ def test_accuracy_arithmetic_against_hand_figures():
     assert sub["worst at"] == "a"
     mean, se = reference_values(ref, ["b", "c"])
     assert np.allclose(mean, [2.0, 5.0]) and np.allclose(se, [0.0, 1.0])
+    # the error estimate's coverage: |2.2 - 2| = 0.2 within 0.25, |1.9 - 2| = 0.1 not within 0.05, 5.0 exact
+    assert fig["covered"] is None
+    cov = accuracy_figures(np.array([2.2, 1.9, 5.0]), ref, error=np.array([0.25, 0.05, 0.0]))
+    assert cov["covered"] == pytest.approx(2.0 / 3.0)
+    with unchecked(), pytest.raises(ArgumentError, match="error estimates"):
+        accuracy_figures(np.array([2.2, 1.9, 5.0]), ref, error=np.array([1.0, 1.0]))
 
 
 def test_accuracy_refuses_what_it_cannot_score():

@@ -34,12 +34,15 @@ def reference_values(ref: Reference, names: Sequence[str]) -> tuple[Float[NDArra
     return ref.mean[pick], ref.stderr[pick]
 
 
-def accuracy_figures(values: Float[NDArray, " T"], ref: Reference, names: Sequence[str] | None = None) -> dict:
+def accuracy_figures(values: Float[NDArray, " T"], ref: Reference, names: Sequence[str] | None = None,
+                     error: Float[NDArray, " T"] | None = None) -> dict:
     """RMS and worst relative error of `values` against `ref` (at `names`, default all its points), and its stderr.
 
     Errors are `metrics.relative_errors` (dark points floored at 1e-3 of the
     brightest); ``resolved`` says whether the RMS error is above twice the
-    RMS of the reference's relative standard error.
+    RMS of the reference's relative standard error.  With `error` (lux, the
+    `total_error` of each value), ``covered`` is the share of points whose
+    error against the reference is within it (None without).
     """
     names = list(ref.names if names is None else names)
     values = np.asarray(values, dtype=np.float64)
@@ -49,7 +52,13 @@ def accuracy_figures(values: Float[NDArray, " T"], ref: Reference, names: Sequen
     rel = relative_errors(values, mean)
     rel_se = relative_stderr(ref)[[ref.names.index(n) for n in names]]
     worst = int(np.argmax(np.abs(rel)))
-    return {"rms": rms(rel), "worst": float(rel[worst]), "worst at": names[worst], "stderr rms": rms(rel_se),
+    covered = None
+    if error is not None:
+        error = np.asarray(error, dtype=np.float64)
+        if error.shape != values.shape:
+            raise ArgumentError(f"accuracy_figures: need {len(names)} error estimates, got shape {error.shape}")
+        covered = float(np.mean(np.abs(values - mean) <= error))
+    return {"rms": rms(rel), "worst": float(rel[worst]), "worst at": names[worst], "stderr rms": rms(rel_se), "covered": covered,
             "stderr median": float(np.median(rel_se)), "resolved": bool(rms(rel) > 2.0 * rms(rel_se)),
             "paths/point": ref.paths_per_point}
 
@@ -66,11 +75,13 @@ def suite_accuracy(bench: Bench) -> None:
             continue
         scene, _ = reference_scene(name)
         path = write_scene(bench, f"accuracy-{name}", scene)
-        rows = nishita_rows(bench, f"accuracy {name}", path, len(ref.names), widths, ["auto"], (True,), warm=0)
+        rows = nishita_rows(bench, f"accuracy {name}", path, len(ref.names), widths, ["auto"], (True,), warm=0,
+                            error_estimate=True)
         score(bench, f"accuracy {name}", rows, ref.mean)
         for r in rows:
-            fig = accuracy_figures(np.asarray(r.lux), ref)
+            fig = accuracy_figures(np.asarray(r.lux), ref, error=np.asarray(r.extra["error"]))
             table.append({"room": name, "settings": r.settings, "points": len(ref.names), "mesh points": r.extra["mesh_points"],
                           "cold s": r.cold, "RMS %": 100.0 * fig["rms"], "worst %": 100.0 * fig["worst"], "worst at": fig["worst at"],
+                          "estimate covers %": 100.0 * fig["covered"],
                           "ref stderr RMS %": 100.0 * fig["stderr rms"], "ref paths/point": fig["paths/point"], "resolved": fig["resolved"]})
     bench.table("accuracy against the stored references (relative errors of sensor and grid totals)", table)

@@ -115,14 +115,17 @@ def write_scene(bench: Bench, name: str, scene: Scene) -> str:
 
 def nishita_rows(bench: Bench, problem: str, path: str, npoints: int, widths: Sequence[float | None],
                   default_methods: Sequence, x64_list: Sequence[bool] = (True, False), warm: int = 1,
-                  pick: NDArray | None = None, f32_widths: Sequence[float | None] | None = None) -> list[Row]:
-    """nishita-jax at each width ("auto"), and every method of `default_methods` at the default width."""
+                  pick: NDArray | None = None, f32_widths: Sequence[float | None] | None = None,
+                  error_estimate: bool = False) -> list[Row]:
+    """nishita-jax at each width ("auto"), and every method of `default_methods` at the default width; with
+    error_estimate, each row's `extra["error"]` is `total_error` at the points (as `solve` writes it)."""
     rows = []
     for x64 in x64_list:
         for w in (widths if x64 or f32_widths is None else f32_widths):
             methods = list(default_methods) if w is None else ["auto"]
             try:
-                res = spawn("nishita", {"scene": path, "width": w, "methods": methods, "warm": warm}, x64=x64)
+                res = spawn("nishita", {"scene": path, "width": w, "methods": methods, "warm": warm,
+                                        "error_estimate": error_estimate}, x64=x64)
             except InternalError as exc:
                 bench.say(f"  nishita-jax {problem} w={w}: {exc}")
                 continue
@@ -134,7 +137,9 @@ def nishita_rows(bench: Bench, problem: str, path: str, npoints: int, widths: Se
                                 lux.tolist(), extra={"width": r["width"], "method": r["method"], "bounces": r["bounces"], "result": r["result"],
                                                      "mesh_points": r["mesh_points"], "form_factors": r["form_factors"],
                                                      "prepare_cold": r["prepare_cold"], "stage_seconds": r["stage_seconds"],
-                                                     "default": w is None, "x64": x64}))
+                                                     "default": w is None, "x64": x64,
+                                                     **({} if r.get("error") is None else
+                                                        {"error": (np.asarray(r["error"])[pick] if pick is not None else np.asarray(r["error"])).tolist()})}))
             warm_s = res["rows"][0]["warm"]
             print(f"  {problem}: nishita-jax {'f64' if x64 else 'f32'} w={w}: cold {res['rows'][0]['cold']:.2f} s "
                   f"warm {'-' if warm_s is None else f'{warm_s:.2f}'} s ({res['rows'][0]['mesh_points']} mesh points)")

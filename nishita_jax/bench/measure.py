@@ -80,7 +80,9 @@ def _worker_nishita(req: dict, t_start: float) -> dict:
     t_read = time.perf_counter() - t0
     width = req.get("width")
     t0 = time.perf_counter()
-    prepared = prepare(scene, width=width)
+    # with the error estimate where asked (the accuracy suite scores it): its coarse pass is timed too
+    estimate = bool(req.get("error_estimate", False))
+    prepared = prepare(scene, width=width, error_estimate=estimate)
     t_prep = time.perf_counter() - t0
     rows = []
     for spec in req["methods"]:
@@ -88,12 +90,13 @@ def _worker_nishita(req: dict, t_start: float) -> dict:
         r = evaluate(prepared, method=method_of(spec, scene))
         t_eval = time.perf_counter() - t0
         rows.append({"method": spec, "eval_cold": t_eval, "lux": r.target_total.tolist(), "bounces": r.bounces,
+                     "error": None if r.target_error is None else r.target_error.tolist(),
                      "result": r.result_code, "mesh_points": r.mesh_points, "form_factors": r.operator_kind,
                      "width": float(prepared.mesh.width), "stage_seconds": dict(prepared.seconds)})
     warm_prep = []
     for _ in range(int(req.get("warm", 1))):
         t0 = time.perf_counter()
-        again = prepare(scene, width=width)
+        again = prepare(scene, width=width, error_estimate=estimate)
         warm_prep.append(time.perf_counter() - t0)
         for row, spec in zip(rows, req["methods"]):
             t0 = time.perf_counter()
