@@ -277,8 +277,13 @@ def _prepared(prepared_or_scene: Prepared | Scene, free: Sequence[str] | None, s
         zero = {m: 0.5 for m in free_names if scene.materials.get(m, 0.0) <= 0.0 and (start or {}).get(m) is None}
         # the warm start's basis (0.1 s in the survey room) makes each evaluation 2-3 products with G
         # instead of ~10, and the fit closer to the converged sum's (`warmstart`)
-        prepared = prepare(scene.with_reflectances(zero) if zero else scene, devices=devices, max_memory=max_memory,
-                           warm_start=True)
+        job = scene.with_reflectances(zero) if zero else scene
+        if job.grids and not job.mesh.refine:
+            # the fit reads sensors only: a grid's direct light, lookups and gathers (0.6-0.8 s of the survey's
+            # prepare, whose workplane grid gathers at every point) are work nobody reads.  The mesh does not
+            # depend on the targets unless they steer its refinement, which keeps them
+            job = dataclasses.replace(job, grids=())
+        prepared = prepare(job, devices=devices, max_memory=max_memory, warm_start=True)
         return prepared, free_names, zero, time.perf_counter() - t0
     if isinstance(prepared_or_scene, Prepared):
         if devices is not None or max_memory is not None:

@@ -370,6 +370,34 @@ def test_summary_and_report_carry_the_contract_keys(prepared, clean, tmp_path):
         res.message = "x"
 
 
+def test_a_fit_prepares_no_grid_and_lands_where_the_gridded_prepare_does(clean, monkeypatch):
+    # the fit reads sensors only: a scene's grids are work nobody reads (a mid-air workplane
+    # gathers at every point), and without refinement the mesh does not depend on them
+    sensors = [(n, p, q, float(v)) for (n, p, q, _), v in zip(fit_room_sensors(), clean)]
+    grid = '[[grid]]\nname = "workplane"\norigin = [0.3, 0.3, 0.8]\nu = [3.4, 0, 0]\nv = [0, 2.4, 0]\nnu = 6\nnv = 4\n'
+    scene = loads_scene(fit_room_toml(sensors=sensors, extra=grid))
+    seen = []
+    real = F.prepare
+
+    def recording(s, **kwargs):
+        seen.append(len(s.grids))
+        return real(s, **kwargs)
+
+    monkeypatch.setattr(F, "prepare", recording)
+    alone = F.fit(scene, free=FREE)
+    assert seen == [0]
+    gridded = F.fit(real(scene, warm_start=True), free=FREE)
+    assert len(real(scene).targets.points) > len(scene.sensors)
+    for m in FREE:
+        assert alone.reflectance[m] == pytest.approx(gridded.reflectance[m], rel=1e-12, abs=1e-14)
+        assert alone.std_error[m] == pytest.approx(gridded.std_error[m], rel=1e-9)
+    # a refined mesh is steered by every target: its grids stay
+    seen.clear()
+    refined = dataclasses.replace(scene, mesh=dataclasses.replace(scene.mesh, refine=True))
+    F._prepared(refined, FREE, None)
+    assert seen == [1]
+
+
 def test_command_line_fit_writes_the_contract_json(tmp_path, clean, capsys):
     sensors = [(n, p, q, float(v)) for (n, p, q, _), v in zip(fit_room_sensors(), clean)]
     path = tmp_path / "room.toml"
