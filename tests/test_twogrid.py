@@ -6,46 +6,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from helpers import fit_room_toml
 from nishita_jax import enable_float64, loads_scene
 from nishita_jax import model, pipeline
 from nishita_jax.solve import LinearSolve
 from nishita_jax.twogrid import AggregatedFormFactors, coarse_space
 
-ROOM = """
-name = "two-grid"
-[materials]
-wall = 0.6
-floor = 0.3
-desk = 0.5
-patch = 0.8
-[mesh]
-width = 0.45
-[room]
-min = [0, 0, 0]
-max = [3.1, 2.3, 2.5]
-material = "wall"
-faces = { "z-" = "floor" }
-[[solid]]
-name = "desk"
-min = [1, 0.6, 0]
-max = [2, 1.4, 0.7]
-material = "desk"
-[[patch]]
-vertices = [[0.0, 0.5, 0.8], [0.0, 1.4, 0.8], [0.0, 1.4, 1.9], [0.0, 0.5, 1.9]]
-material = "patch"
-[[light]]
-type = "area"
-vertices = [[1.2, 0.8, 2.5], [1.2, 1.2, 2.5], [1.8, 1.2, 2.5], [1.8, 0.8, 2.5]]
-luminance = 2000
-[[sensor]]
-name = "floor"
-position = [0.5, 1.0, 0.0]
-normal = [0, 0, 1]
-[[sensor]]
-name = "ceiling corner"
-position = [0.05, 0.05, 2.5]
-normal = [0, 0, -1]
-"""
+# the fit tests' furnished room (helpers), at another width, with a poster of its own material on a
+# wall (a stencil must not cross it) and a sensor in a ceiling corner
+ROOM = fit_room_toml(materials={"wall": 0.6, "floor": 0.3, "ceiling": 0.7, "desk": 0.5, "poster": 0.8},
+                     sensors=[("floor", (0.5, 1.0, 0.0), (0, 0, 1), None),
+                              ("ceiling corner", (0.05, 0.05, 2.5), (0, 0, -1), None)],
+                     extra='[[patch]]\nvertices = [[0.0, 0.5, 0.8], [0.0, 1.4, 0.8], [0.0, 1.4, 1.9], [0.0, 0.5, 1.9]]\n'
+                           'material = "poster"\n').replace("width = 0.5", "width = 0.45")
 
 
 @pytest.fixture(scope="module")
@@ -84,6 +57,7 @@ def test_the_coarse_nodes_are_the_even_grid_nodes_and_the_stencils_are_convex(pr
     assert space.nodes <= on_coarse.sum() + (P.max(axis=1) == 1.0).sum()
     assert 0.15 * mesh.n < space.nodes < 0.5 * mesh.n
     # no stencil crosses a face or a material (the poster is its own material on the wall)
+    assert np.any(mesh.material == mesh.material_names.index("poster"))
     for k in range(4):
         reads = P[np.arange(mesh.n), space.index[:, k]] > 0
         node_point = np.argmax(P == 1.0, axis=0)[space.index[:, k]]
