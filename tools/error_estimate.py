@@ -20,6 +20,7 @@ import time
 import numpy as np
 
 import nishita_jax as nj
+from nishita_jax.bench.accuracy import accuracy_figures
 from nishita_jax.bench.references import REFERENCE_ROOMS, load_reference, reference_scene
 from nishita_jax.pipeline import ERROR_FLOOR, error_estimate_of, evaluate, prepare
 
@@ -48,9 +49,10 @@ def main() -> None:
         for label, coarse_total, seconds in (("two-grid", evaluate(p.coarse).target_total, t_two),
                                              ("second prepare at 2W", second.target_total, t_second)):
             est = error_estimate_of(final.target_total, coarse_total, final.target_indirect)[pick]
+            covered = accuracy_figures(final.target_total[pick], ref, error=est)["covered"]  # as the bench counts it
             change = est - floor
             ratio = est / np.maximum(err, 1e-300)
-            print(f"| {room} | {p.mesh.n} | {label} | {np.mean(err <= est):.3f} | {np.mean(err <= change):.3f} | "
+            print(f"| {room} | {p.mesh.n} | {label} | {covered:.3f} | {np.mean(err <= change):.3f} | "
                   f"{np.mean(err <= floor):.3f} | {np.median(ratio):.1f} | {f'{seconds:.2f}' if args.timing else '-'} |", flush=True)
 
 

@@ -119,6 +119,10 @@ def nishita_rows(bench: Bench, problem: str, path: str, npoints: int, widths: Se
                   error_estimate: bool = False) -> list[Row]:
     """nishita-jax at each width ("auto"), and every method of `default_methods` at the default width; with
     error_estimate, each row's `extra["error"]` is `total_error` at the points (as `solve` writes it)."""
+
+    def picked(values: list[float]) -> NDArray:
+        return np.asarray(values)[pick] if pick is not None else np.asarray(values)
+
     rows = []
     for x64 in x64_list:
         for w in (widths if x64 or f32_widths is None else f32_widths):
@@ -130,16 +134,14 @@ def nishita_rows(bench: Bench, problem: str, path: str, npoints: int, widths: Se
                 bench.say(f"  nishita-jax {problem} w={w}: {exc}")
                 continue
             for r in res["rows"]:
-                lux = np.asarray(r["lux"])
-                lux = lux[pick] if pick is not None else lux
+                lux = picked(r["lux"])
                 label = f"{'default ' if w is None else ''}w={r['width']:g} {'K=' + str(r['method']) if isinstance(r['method'], int) else r['method']} {'f64' if x64 else 'f32'}"
                 rows.append(Row(problem, "nishita-jax" if x64 else "nishita-jax f32", label, npoints, r["cold"], r["warm"], res["peak_mib"],
                                 lux.tolist(), extra={"width": r["width"], "method": r["method"], "bounces": r["bounces"], "result": r["result"],
                                                      "mesh_points": r["mesh_points"], "form_factors": r["form_factors"],
                                                      "prepare_cold": r["prepare_cold"], "stage_seconds": r["stage_seconds"],
                                                      "default": w is None, "x64": x64,
-                                                     **({} if r.get("error") is None else
-                                                        {"error": (np.asarray(r["error"])[pick] if pick is not None else np.asarray(r["error"])).tolist()})}))
+                                                     **({} if r.get("error") is None else {"error": picked(r["error"]).tolist()})}))
             warm_s = res["rows"][0]["warm"]
             print(f"  {problem}: nishita-jax {'f64' if x64 else 'f32'} w={w}: cold {res['rows'][0]['cold']:.2f} s "
                   f"warm {'-' if warm_s is None else f'{warm_s:.2f}'} s ({res['rows'][0]['mesh_points']} mesh points)")
