@@ -18,8 +18,11 @@ once per geometry and in NumPy float64:
   near-field corrections always fall on single-point links), and no solid
   can meet the hull of i and J (a conservative shaft test against the
   solids' boxes, solids behind either plane left out: v = 1 for all of J,
-  with no ray); otherwise it is opened.  A single point is a link of its own, with its
-  binary shadow function v_ij from one ray, as in the dense operator.
+  with no ray), or, for a node of at most `MEMBERS` points, a ray to each
+  member sees all of them; otherwise it is opened (a small node's seen
+  members become single-point links at once).  A single point is a link of
+  its own, with its binary shadow function v_ij from one ray, as in the
+  dense operator: every far link is wholly visible either way.
 
 `HierarchicalFormFactors` is the `AbstractFormFactors` of those links: a
 mat-vec is a gather of cluster means (one segment sum over the n log n
@@ -73,6 +76,11 @@ QUADRATURE_DEPTH = 4
 #: more than _CHUNK_SOLIDS solids, whose (pair, solid) masks grow with them)
 _TARGET_CHUNK = 256
 _CHUNK_SOLIDS = 32
+#: nodes of at most this many points skip the shaft test: where some solid may block them, a
+#: far one gets a ray to each member instead of being opened (open-plan at 4,229 and 7,601
+#: points: links 801 -> 503 and 1,154 -> 727 per point, the build 2-3 times faster, every far
+#: link still wholly visible)
+MEMBERS = 16
 
 
 def hierarchical_links(setting: str) -> bool:
@@ -317,7 +325,8 @@ def links_of(tree: ClusterTree, positions: Float[NDArray, "n 3"], normals: Float
 
     Each (point, node) pair carries the solids that may block some segment from the point to the
     node's members; a child can only be blocked by what may block its parent, so the set only
-    shrinks on the way down, and a single point whose set is empty is visible with no ray.
+    shrinks on the way down (nodes of more than MEMBERS points are tested), and a single point
+    or small node whose set is empty is visible with no ray.
     Blocks of targets run on `workers` threads (default: one per CPU; the links do not
     depend on it)."""
     if not (0.0 < theta < 1.0):
@@ -330,6 +339,8 @@ def links_of(tree: ClusterTree, positions: Float[NDArray, "n 3"], normals: Float
     ends = point_ends(occluders, positions, length_scale=length_scale) if S else None
     behind_node = solids_behind(occluders, tree.centre, tree.normal, eta)[:, :S]
     chunk = max(8, _TARGET_CHUNK * _CHUNK_SOLIDS // max(S, _CHUNK_SOLIDS))
+    leaf_of = np.zeros(n, np.int64)
+    leaf_of[tree.point[tree.point >= 0]] = np.flatnonzero(tree.point >= 0)
 
     def one_chunk(t0: int) -> tuple[list, list, list, list, int, int]:
         # a block of targets on its own: its links, rays and far links
@@ -347,10 +358,24 @@ def links_of(tree: ClusterTree, positions: Float[NDArray, "n 3"], normals: Float
             h = np.einsum("ij,ij->i", np.take(normals, I, axis=0), d)
             keep = (np.einsum("ij,ij->i", np.take(tree.normal, J, axis=0), -d) > eta) & (h > -rj)
             I, J, d, h, rj, M = I[keep], J[keep], d[keep], h[keep], rj[keep], M[keep]
-            if S:
-                M = shaft_blockers(occluders, np.take(positions, I, axis=0), d, rj, M, eta)
-            clear = ~M.any(axis=1)
             leaf = tree.point[J] >= 0
+            dist = np.linalg.norm(d, axis=1)
+            reach = c * np.maximum(cell_size[I], tree.cell[J])
+            # wholly above i's horizon: the node's box, not its ball, against i's plane.  A ball
+            # about a cluster that touches i's plane (the foot of a wall seen from the floor)
+            # always crosses it, so those clusters were opened to single points: about
+            # perimeter / width links per point, which made the links grow as n^1.3-1.5
+            nI = np.take(normals, I, axis=0)
+            blo, bhi = np.take(tree.box_lo, J, axis=0), np.take(tree.box_hi, J, axis=0)
+            low = np.einsum("ij,ij->i", nI, 0.5 * (blo + bhi) - np.take(positions, I, axis=0)) - np.einsum("ij,ij->i", np.abs(nI), 0.5 * (bhi - blo))
+            far_ok = ~leaf & (rj < theta * dist) & (low > -eta) & (dist - rj > reach)
+            # the boxes only where they save rays: a node of at most MEMBERS points is decided by a
+            # ray to each member if anything may block it (one ray costs about as much as a few
+            # solids' slabs, and a small node's shaft rarely comes out clear where its parent's did not)
+            big = np.flatnonzero(tree.stop[J] - tree.start[J] > MEMBERS) if S else np.zeros(0, np.int64)
+            if len(big):
+                M[big] = shaft_blockers(occluders, np.take(positions, I[big], axis=0), d[big], rj[big], M[big], eta)
+            clear = ~M.any(axis=1)
             # single points: exact kernel; a ray only where some solid may be in the way
             ok = leaf & (tree.point[J] != I) & (h > 0.0)
             li, lj, lk = I[ok], tree.point[J[ok]], J[ok]
@@ -368,16 +393,32 @@ def links_of(tree: ClusterTree, positions: Float[NDArray, "n 3"], normals: Float
                 nodes.append(lk[take])
                 factors.append(g[take])
                 slopes.append(np.zeros((int(take.sum()), 2)))
-            dist = np.linalg.norm(d, axis=1)
-            reach = c * np.maximum(cell_size[I], tree.cell[J])
-            # wholly above i's horizon: the node's box, not its ball, against i's plane.  A ball
-            # about a cluster that touches i's plane (the foot of a wall seen from the floor)
-            # always crosses it, so those clusters were opened to single points: about
-            # perimeter / width links per point, which made the links grow as n^1.3-1.5
-            nI = np.take(normals, I, axis=0)
-            blo, bhi = np.take(tree.box_lo, J, axis=0), np.take(tree.box_hi, J, axis=0)
-            low = np.einsum("ij,ij->i", nI, 0.5 * (blo + bhi) - np.take(positions, I, axis=0)) - np.einsum("ij,ij->i", np.abs(nI), 0.5 * (bhi - blo))
-            admit = ~leaf & clear & (rj < theta * dist) & (low > -eta) & (dist - rj > reach)
+            admit = far_ok & clear
+            decided = admit.copy()
+            # a far node that may be blocked and holds few points: a ray to each member, the v_ij of
+            # the dense operator.  All seen: the node is taken whole, as if the shaft were clear;
+            # some: the seen ones are single-point links (their node's children would end so)
+            ask = np.flatnonzero(far_ok & ~clear & (tree.stop[J] - tree.start[J] <= MEMBERS))
+            if len(ask):
+                count = tree.stop[J[ask]] - tree.start[J[ask]]
+                owner = np.repeat(np.arange(len(ask)), count)
+                mi = I[ask][owner]
+                mj = tree.order[tree.start[J[ask]][owner] + np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)]
+                seen = facing_visible(occluders, positions, normals, mi, mj, length_scale=length_scale, ends=ends)
+                rays += len(mi)
+                whole = np.bincount(owner, seen, minlength=len(ask)) == count
+                admit[ask[whole]] = True
+                decided[ask] = True
+                part = seen & ~whole[owner]
+                if part.any():
+                    li, lj = mi[part], mj[part]
+                    g = _point_factor(positions[li], normals[li], positions[lj], normals[lj], tree.area[leaf_of[lj]],
+                                      np.maximum(r2min[li], r2min[lj]))
+                    take = g > 0.0
+                    rows.append(li[take])
+                    nodes.append(leaf_of[lj][take])
+                    factors.append(g[take])
+                    slopes.append(np.zeros((int(take.sum()), 2)))
             if admit.any():
                 ai, aj = I[admit], J[admit]
                 rows.append(ai)
@@ -385,7 +426,7 @@ def links_of(tree: ClusterTree, positions: Float[NDArray, "n 3"], normals: Float
                 factors.append(_far_factor(tree, positions[ai], normals[ai], aj))
                 slopes.append(_kernel_slope(positions[ai], normals[ai], tree.centre[aj], tree.normal[aj], tree.axes[aj]))
                 far += len(ai)
-            opened = ~leaf & ~admit
+            opened = ~leaf & ~decided
             I, J, M = np.repeat(I[opened], 2), tree.children[J[opened]].ravel(), np.repeat(M[opened], 2, axis=0)
         return rows, nodes, factors, slopes, rays, far
 

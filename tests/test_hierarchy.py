@@ -5,6 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from nishita_jax import hierarchy
 from nishita_jax.errors import SceneError
 from nishita_jax.formfactor import mesh_operator
 from nishita_jax.hierarchy import build_tree, hierarchical_links, hierarchical_operator, links_of
@@ -158,6 +159,30 @@ def test_far_links_are_wholly_visible(scene, mesh, occluders):
     i = np.repeat(links.rows[far], tree.stop[links.node[far]] - tree.start[links.node[far]])
     j = np.concatenate([tree.order[tree.start[k]:tree.stop[k]] for k in links.node[far]])
     assert np.all(segments_visible(occluders, pos[i], pos[j], length_scale=scene.length_scale))
+
+
+@pytest.mark.parametrize("members", [0, 16, 64])
+def test_links_cover_once_the_pairs_the_dense_operator_sees(scene, mesh, occluders, members, monkeypatch):
+    """Expanded to their members, the links are the facing pairs whose v_ij is 1 in the dense
+    visibility, each once, whichever nodes are decided by the shaft test (members = 0: all of
+    them) and which by a ray to each member."""
+    monkeypatch.setattr(hierarchy, "MEMBERS", members)
+    pos = mesh_positions(mesh)
+    tree = build_tree(pos, mesh.normals, mesh.area, mesh.cell_size, mesh.face)
+    links = links_of(tree, pos, mesh.normals, mesh.cell_size, occluders, length_scale=scene.length_scale, theta=0.5)
+    size = tree.stop[links.node] - tree.start[links.node]
+    i = np.repeat(links.rows, size)
+    j = np.concatenate([tree.order[tree.start[k]:tree.stop[k]] for k in links.node])
+    covered = np.zeros((mesh.n, mesh.n), np.int64)
+    np.add.at(covered, (i, j), 1)
+    vis = visibility_matrix(occluders, pos, mesh.normals, length_scale=scene.length_scale).dense()
+    d = pos[None, :, :] - pos[:, None, :]
+    # j above i's horizon, and i in front of j's plane by more than rounding (a point of the floor
+    # met by a panel's face lies on that face's plane)
+    facing = (np.einsum("ik,ijk->ij", mesh.normals, d) > 0) & (np.einsum("jk,ijk->ij", mesh.normals, -d) > 1e-9)
+    assert covered.max() == 1
+    assert np.array_equal(covered == 1, vis & facing)
+    assert (size > 1).sum() > 100
 
 
 def test_unshadowed_links_match_the_unshadowed_dense_operator(mesh, occluders):
