@@ -71,26 +71,12 @@ __all__ = [
 
 #: segments per batch inside a query (bounds the temporaries).
 _CHUNK = 1 << 16
+#: (segment, solid) box tests at once in the exact test
+_EXACT_ENTRIES = 1 << 22
 
 
 # --------------------------------------------------------------------------
 # the exact test
-
-
-def _blocked_by_planes(
-    a: Float[NDArray, "N 3"], d: Float[NDArray, "N 3"], planes: Float[NDArray, "F 4"], eta: float
-) -> Bool[NDArray, " N"]:
-    """Does a + t d, 0 < t < 1, enter {F < -eta for every plane}? (Cyrus-Beck)"""
-    # (F, N) layout: reductions over the short face axis run along contiguous rows
-    num = -(planes[:, :3] @ a.T + (planes[:, 3] + eta)[:, None])  # inside plane f where t * den < num
-    den = planes[:, :3] @ d.T
-    pos = den > 0.0
-    neg = den < 0.0
-    t = num / np.where(pos | neg, den, 1.0)
-    t_hi = np.min(np.where(pos, t, 1.0), axis=0, initial=1.0)
-    t_lo = np.max(np.where(neg, t, 0.0), axis=0, initial=0.0)
-    parallel_out = np.any(~(pos | neg) & (num <= 0.0), axis=0)
-    return (t_lo < t_hi) & ~parallel_out
 
 
 def _bbox_meets(
@@ -105,14 +91,47 @@ def _bbox_meets(
 
 
 def _exact_blocked(occ: "Occluders", a: Float[NDArray, "N 3"], b: Float[NDArray, "N 3"], eta: float) -> Bool[NDArray, " N"]:
-    """The referee: a->b (already pulled in) against every solid, bounding boxes first."""
+    """The referee: a->b (already pulled in) against every solid whose box the segment's box meets.
+
+    The (segment, solid) pairs are found for all solids at once and tested together on the
+    solids' planes padded to one count: a loop over the solids cost a few microseconds per
+    solid per call, which on a floor of 532 solids was most of the hierarchical links' time."""
     blocked = np.zeros(len(a), dtype=bool)
-    for k, poly in enumerate(occ.polyhedra):
-        live = np.nonzero(~blocked & _bbox_meets(a, b, occ.bounds[k]))[0]
-        for s in range(0, len(live), _CHUNK):
-            idx = live[s : s + _CHUNK]
-            blocked[idx] = _blocked_by_planes(a[idx], b[idx] - a[idx], poly.planes, eta)
+    if len(a) == 0:
+        return blocked
+    lo_box, hi_box = occ.bounds[:, 0], occ.bounds[:, 1]  # (P, 3)
+    step = max(1, _EXACT_ENTRIES // max(1, len(occ.polyhedra)))
+    for s in range(0, len(a), step):
+        aa, bb = a[s : s + step], b[s : s + step]
+        lo, hi = np.minimum(aa, bb), np.maximum(aa, bb)
+        meet = np.ones((len(aa), len(lo_box)), dtype=bool)
+        for axis in range(3):
+            meet &= (hi[:, axis, None] >= lo_box[None, :, axis]) & (lo[:, axis, None] <= hi_box[None, :, axis])
+        seg, solid = np.nonzero(meet)
+        for t in range(0, len(seg), _CHUNK):
+            i, k = seg[t : t + _CHUNK], solid[t : t + _CHUNK]
+            hit = _blocked_by_padded_planes(aa[i], bb[i] - aa[i], occ._planes[k], eta)
+            blocked[s + i[hit]] = True
     return blocked
+
+
+def _blocked_by_padded_planes(
+    a: Float[NDArray, "K 3"], d: Float[NDArray, "K 3"], planes: Float[NDArray, "K F 4"], eta: float
+) -> Bool[NDArray, " K"]:
+    """Does a + t d, 0 < t < 1, enter {F < -eta for every plane} of its own solid? (Cyrus-Beck)
+
+    The planes are padded with (0, 0, 0, -1): a plane every point is inside, parallel to every
+    segment, which changes no verdict."""
+    # inside plane f where t * den < num
+    num = -(np.einsum("kfc,kc->kf", planes[..., :3], a) + (planes[..., 3] + eta))
+    den = np.einsum("kfc,kc->kf", planes[..., :3], d)
+    pos = den > 0.0
+    neg = den < 0.0
+    t = num / np.where(pos | neg, den, 1.0)
+    t_hi = np.min(np.where(pos, t, 1.0), axis=1, initial=1.0)
+    t_lo = np.max(np.where(neg, t, 0.0), axis=1, initial=0.0)
+    parallel_out = np.any(~(pos | neg) & (num <= 0.0), axis=1)
+    return (t_lo < t_hi) & ~parallel_out
 
 
 # --------------------------------------------------------------------------
@@ -134,7 +153,7 @@ class Occluders:
                or 'none' (no solid)
     """
 
-    __slots__ = ("polyhedra", "bounds", "backend", "_frames", "_box")
+    __slots__ = ("polyhedra", "bounds", "backend", "_frames", "_box", "_planes")
 
     def __init__(self, polyhedra: Sequence[ConvexPolyhedron], *, use_embree: bool | None = None) -> None:
         polys = tuple(polyhedra)
@@ -154,6 +173,11 @@ class Occluders:
         else:
             self.backend = "numpy"
         self._frames: dict[float, Frame] = {}
+        # every solid's planes padded to one count (`_blocked_by_padded_planes`)
+        faces = max((len(p.planes) for p in polys), default=0)
+        self._planes = np.tile(np.array([0.0, 0.0, 0.0, -1.0]), (len(polys), faces, 1))
+        for k, p in enumerate(polys):
+            self._planes[k, : len(p.planes)] = p.planes
         self._box = (
             np.stack([self.bounds[:, 0].min(axis=0), self.bounds[:, 1].max(axis=0)]) if polys else np.zeros((2, 3))
         )
