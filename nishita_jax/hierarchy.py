@@ -57,7 +57,7 @@ from .linear import linear_operator_near
 from .mesh import Mesh
 from .nearfield import NEAR_FIELD_CELLS, kernel_r2_min, length_scale_of, mesh_cells, mesh_positions, near_field
 from ._embree import SegmentEnds
-from .shafts import shaft_blockers, solids_behind
+from .shafts import shaft_blockers, solid_groups, solids_behind
 from .visibility import Occluders, PackedVisibility, pairs_visible, point_ends
 
 __all__ = ["THETA", "hierarchical_links", "ClusterTree", "HierarchicalFormFactors", "Links", "build_tree", "cell_boxes", "facing_visible", "hierarchical_operator", "links_of"]
@@ -335,9 +335,12 @@ def links_of(tree: ClusterTree, positions: Float[NDArray, "n 3"], normals: Float
     S = len(occluders.polyhedra) if shadows else 0
     r2min = kernel_r2_min(cell_size)
     eta = TOL.on_surface * length_scale
-    behind_point = solids_behind(occluders, positions, normals, eta)[:, :S]
+    # the solids that may block a pair travel with it as packed bits (8 per byte): a floor's 532
+    # solids made the bool rows most of the traversal's copying
+    front_point = np.packbits(~solids_behind(occluders, positions, normals, eta)[:, :S], axis=1)
     ends = point_ends(occluders, positions, length_scale=length_scale) if S else None
-    behind_node = solids_behind(occluders, tree.centre, tree.normal, eta)[:, :S]
+    front_node = np.packbits(~solids_behind(occluders, tree.centre, tree.normal, eta)[:, :S], axis=1)
+    groups = solid_groups(occluders) if S else None
     chunk = max(8, _TARGET_CHUNK * _CHUNK_SOLIDS // max(S, _CHUNK_SOLIDS))
     leaf_of = np.zeros(n, np.int64)
     leaf_of[tree.point[tree.point >= 0]] = np.flatnonzero(tree.point >= 0)
@@ -349,7 +352,7 @@ def links_of(tree: ClusterTree, positions: Float[NDArray, "n 3"], normals: Float
         targets = np.arange(t0, min(n, t0 + chunk))
         I = np.repeat(targets, len(tree.roots))
         J = np.tile(tree.roots, len(targets))
-        M = ~behind_point[I] & ~behind_node[J]
+        M = np.take(front_point, I, axis=0) & np.take(front_node, J, axis=0)
         while len(I):
             # np.take: several times faster than fancy indexing of rows
             d = np.take(tree.centre, J, axis=0) - np.take(positions, I, axis=0)
@@ -372,9 +375,10 @@ def links_of(tree: ClusterTree, positions: Float[NDArray, "n 3"], normals: Float
             # the boxes only where they save rays: a node of at most MEMBERS points is decided by a
             # ray to each member if anything may block it (one ray costs about as much as a few
             # solids' slabs, and a small node's shaft rarely comes out clear where its parent's did not)
-            big = np.flatnonzero(tree.stop[J] - tree.start[J] > MEMBERS) if S else np.zeros(0, np.int64)
+            big = np.flatnonzero(far_ok & (tree.stop[J] - tree.start[J] > MEMBERS)) if S else np.zeros(0, np.int64)
             if len(big):
-                M[big] = shaft_blockers(occluders, np.take(positions, I[big], axis=0), d[big], rj[big], M[big], eta)
+                M[big] = np.packbits(shaft_blockers(occluders, np.take(positions, I[big], axis=0), d[big], rj[big],
+                                                    np.unpackbits(M[big], axis=1, count=S).astype(bool), eta, groups=groups), axis=1)
             clear = ~M.any(axis=1)
             # single points: exact kernel; a ray only where some solid may be in the way
             ok = leaf & (tree.point[J] != I) & (h > 0.0)

@@ -267,7 +267,7 @@ def _shaft_meets_box(p, c, r, lo, hi, eta, pieces):
 
 def test_the_shaft_test_is_every_piece_against_every_box(scene, mesh, occluders):
     """The pruned, axis-by-axis shaft test against every piece tested in full, one pair at a time."""
-    from nishita_jax.shafts import SHAFT_PIECES, shaft_blockers
+    from nishita_jax.shafts import SHAFT_PIECES, shaft_blockers, solid_groups
 
     pos = mesh_positions(mesh)
     tree = build_tree(pos, mesh.normals, mesh.area, mesh.cell_size, mesh.face)
@@ -281,6 +281,31 @@ def test_the_shaft_test_is_every_piece_against_every_box(scene, mesh, occluders)
     want = np.array([[_shaft_meets_box(p[m], c[m], r[m], *occluders.bounds[s], eta, SHAFT_PIECES) for s in range(len(occluders))]
                      for m in range(300)])
     assert got.any() and not got.all()
+    assert np.array_equal(got, want)
+    # the groups' boxes first: the same verdicts, whatever the groups' size
+    for size in (1, 2, 3):
+        groups = solid_groups(occluders, size)
+        assert sorted(groups.member) == list(range(len(occluders)))
+        assert np.array_equal(shaft_blockers(occluders, p, c - p, r, maybe, eta, groups=groups), want)
+
+
+def test_a_floor_of_solids_in_groups_keeps_the_shaft_verdicts():
+    """Many solids, most of them far from a shaft: grouped, the test gives the same verdicts."""
+    from nishita_jax.geometry import box_polyhedron
+    from nishita_jax.shafts import shaft_blockers, solid_groups
+
+    rng = np.random.default_rng(11)
+    lo = rng.uniform(0, 20, (120, 3)) * [1, 1, 0.1]
+    occ = Occluders([box_polyhedron(a, a + rng.uniform(0.1, 1.5, 3)) for a in lo])
+    p = rng.uniform(0, 20, (400, 3)) * [1, 1, 0.15]
+    c = rng.uniform(0, 20, (400, 3)) * [1, 1, 0.15]
+    r = rng.uniform(0, 1, 400) * (rng.random(400) < 0.8)
+    maybe = rng.random((400, 120)) < 0.9
+    want = shaft_blockers(occ, p, c - p, r, maybe, 1e-9)
+    groups = solid_groups(occ)
+    assert len(groups.start) >= 15 and np.bincount(groups.group).max() <= 8
+    got = shaft_blockers(occ, p, c - p, r, maybe, 1e-9, groups=groups)
+    assert 0 < want.sum() < 0.5 * maybe.sum()
     assert np.array_equal(got, want)
 
 
