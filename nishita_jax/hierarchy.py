@@ -57,7 +57,7 @@ from .linear import linear_operator_near
 from .mesh import Mesh
 from .nearfield import NEAR_FIELD_CELLS, kernel_r2_min, length_scale_of, mesh_cells, mesh_positions, near_field
 from ._embree import SegmentEnds
-from .shafts import shaft_blockers, solid_groups, solids_behind
+from .shafts import shaft_blockers, solids_behind
 from .visibility import Occluders, PackedVisibility, pairs_visible, point_ends
 
 __all__ = ["THETA", "hierarchical_links", "ClusterTree", "HierarchicalFormFactors", "Links", "build_tree", "cell_boxes", "facing_visible", "hierarchical_operator", "links_of"]
@@ -317,6 +317,25 @@ def _far_factor(tree: ClusterTree, p: Float[NDArray, "m 3"], nrm: Float[NDArray,
     return g.sum(axis=1)
 
 
+def _member_rays(tree: ClusterTree, leaf_of: Int[NDArray, " n"], occluders: Occluders, positions: Float[NDArray, "n 3"],
+                 normals: Float[NDArray, "n 3"], r2min: Float[NDArray, " n"], I: Int[NDArray, " a"], J: Int[NDArray, " a"], *,
+                 length_scale: float, ends: SegmentEnds | None
+                 ) -> tuple[Bool[NDArray, " a"], tuple[Int[NDArray, " k"], Int[NDArray, " k"], Float[NDArray, " k"]]]:
+    """A ray from each I to each member of its node J (the v_ij of the dense operator): whether J
+    is seen whole, and (rows, leaf nodes, factors) of the seen members of the others."""
+    count = tree.stop[J] - tree.start[J]
+    owner = np.repeat(np.arange(len(J)), count)
+    mi = I[owner]
+    mj = tree.order[tree.start[J][owner] + np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)]
+    seen = facing_visible(occluders, positions, normals, mi, mj, length_scale=length_scale, ends=ends)
+    whole = np.bincount(owner, seen, minlength=len(J)) == count
+    part = seen & ~whole[owner]
+    li, lj = mi[part], mj[part]
+    g = _point_factor(positions[li], normals[li], positions[lj], normals[lj], tree.area[leaf_of[lj]], np.maximum(r2min[li], r2min[lj]))
+    take = g > 0.0
+    return whole, (li[take], leaf_of[lj][take], g[take])
+
+
 def links_of(tree: ClusterTree, positions: Float[NDArray, "n 3"], normals: Float[NDArray, "n 3"],
              cell_size: Float[NDArray, " n"], occluders: Occluders, *, length_scale: float, theta: float = THETA,
              c: float = NEAR_FIELD_CELLS, shadows: bool = True, workers: int | None = None
@@ -340,7 +359,6 @@ def links_of(tree: ClusterTree, positions: Float[NDArray, "n 3"], normals: Float
     front_point = np.packbits(~solids_behind(occluders, positions, normals, eta)[:, :S], axis=1)
     ends = point_ends(occluders, positions, length_scale=length_scale) if S else None
     front_node = np.packbits(~solids_behind(occluders, tree.centre, tree.normal, eta)[:, :S], axis=1)
-    groups = solid_groups(occluders) if S else None
     chunk = max(8, _TARGET_CHUNK * _CHUNK_SOLIDS // max(S, _CHUNK_SOLIDS))
     leaf_of = np.zeros(n, np.int64)
     leaf_of[tree.point[tree.point >= 0]] = np.flatnonzero(tree.point >= 0)
@@ -378,7 +396,7 @@ def links_of(tree: ClusterTree, positions: Float[NDArray, "n 3"], normals: Float
             big = np.flatnonzero(far_ok & (tree.stop[J] - tree.start[J] > MEMBERS)) if S else np.zeros(0, np.int64)
             if len(big):
                 M[big] = np.packbits(shaft_blockers(occluders, np.take(positions, I[big], axis=0), d[big], rj[big],
-                                                    np.unpackbits(M[big], axis=1, count=S).astype(bool), eta, groups=groups), axis=1)
+                                                    np.unpackbits(M[big], axis=1, count=S).astype(bool), eta), axis=1)
             clear = ~M.any(axis=1)
             # single points: exact kernel; a ray only where some solid may be in the way
             ok = leaf & (tree.point[J] != I) & (h > 0.0)
@@ -404,25 +422,15 @@ def links_of(tree: ClusterTree, positions: Float[NDArray, "n 3"], normals: Float
             # some: the seen ones are single-point links (their node's children would end so)
             ask = np.flatnonzero(far_ok & ~clear & (tree.stop[J] - tree.start[J] <= MEMBERS))
             if len(ask):
-                count = tree.stop[J[ask]] - tree.start[J[ask]]
-                owner = np.repeat(np.arange(len(ask)), count)
-                mi = I[ask][owner]
-                mj = tree.order[tree.start[J[ask]][owner] + np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)]
-                seen = facing_visible(occluders, positions, normals, mi, mj, length_scale=length_scale, ends=ends)
-                rays += len(mi)
-                whole = np.bincount(owner, seen, minlength=len(ask)) == count
+                whole, (li, lk, g) = _member_rays(tree, leaf_of, occluders, positions, normals, r2min, I[ask], J[ask],
+                                                  length_scale=length_scale, ends=ends)
+                rays += int((tree.stop[J[ask]] - tree.start[J[ask]]).sum())
                 admit[ask[whole]] = True
                 decided[ask] = True
-                part = seen & ~whole[owner]
-                if part.any():
-                    li, lj = mi[part], mj[part]
-                    g = _point_factor(positions[li], normals[li], positions[lj], normals[lj], tree.area[leaf_of[lj]],
-                                      np.maximum(r2min[li], r2min[lj]))
-                    take = g > 0.0
-                    rows.append(li[take])
-                    nodes.append(leaf_of[lj][take])
-                    factors.append(g[take])
-                    slopes.append(np.zeros((int(take.sum()), 2)))
+                rows.append(li)
+                nodes.append(lk)
+                factors.append(g)
+                slopes.append(np.zeros((len(li), 2)))
             if admit.any():
                 ai, aj = I[admit], J[admit]
                 rows.append(ai)

@@ -7,20 +7,17 @@ cluster's disc; the test is conservative (a solid whose box meets any piece of t
 """
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
-from ._types import Bool, Float, Int, NDArray
+from ._types import Bool, Float, NDArray
+from ._exact import SolidGroups, solid_groups
 from .visibility import Occluders
 
-__all__ = ["SHAFT_PIECES", "GROUP_SIZE", "SolidGroups", "solid_groups", "solids_behind", "shaft_blockers"]
+__all__ = ["SHAFT_PIECES", "SolidGroups", "solid_groups", "solids_behind", "shaft_blockers"]
 
 #: pieces of the cone from a point to a cluster in the shaft test (more: fewer false
 #: "may be blocked", each costing a test per solid)
 SHAFT_PIECES = 4
-#: solids per group in the two-level shaft test (`solid_groups`)
-GROUP_SIZE = 8
 #: (pair, solid) entries of the shaft test at once: each holds about 200 bytes of temporaries
 _SHAFT_ENTRIES = 1 << 20
 
@@ -64,58 +61,15 @@ def _slab_span(p: Float[NDArray, "3 k"], d: Float[NDArray, "3 k"], lo: Float[NDA
     return tmin, tmax
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
-class SolidGroups:
-    """The solids in groups of nearby ones, each group with the box of its members' boxes.
-
-    A shaft piece that misses a group's box misses every member's (the slab test only gains
-    from a smaller box), so a shaft is tested against the groups first and against the solids
-    of the groups it meets: on a floor of 532 solids a shaft meets a few desks, not all.
-
-    member (S,): the solids, group by group; start (G,): each group's first place in member;
-    group (S,): each solid's group; bounds (G, 2, 3): the groups' boxes."""
-
-    member: Int[NDArray, " S"]
-    start: Int[NDArray, " G"]
-    group: Int[NDArray, " S"]
-    bounds: Float[NDArray, "G 2 3"]
-
-
-def solid_groups(occluders: Occluders, size: int = GROUP_SIZE) -> SolidGroups:
-    """Groups of at most `size` solids: the solids' box centres halved at the median of their
-    longer extent until each part is small enough (deterministic: ties by index)."""
-    S = len(occluders.polyhedra)
-    centre = occluders.bounds.mean(axis=1)
-    parts, todo = [], [np.arange(S)]
-    while todo:
-        idx = todo.pop()
-        if len(idx) <= size:
-            parts.append(idx)
-            continue
-        c = centre[idx]
-        axis = int(np.argmax(c.max(axis=0) - c.min(axis=0)))
-        idx = idx[np.lexsort((idx, c[:, axis]))]
-        todo += [idx[len(idx) // 2:], idx[: len(idx) // 2]]
-    parts.sort(key=lambda x: int(x.min()))
-    member = np.concatenate(parts) if parts else np.zeros(0, np.int64)
-    sizes = np.array([len(x) for x in parts], np.int64)
-    group = np.zeros(S, np.int64)
-    group[member] = np.repeat(np.arange(len(parts)), sizes)
-    start = np.cumsum(sizes) - sizes
-    box = occluders.bounds[member]
-    bounds = np.stack([np.minimum.reduceat(box[:, 0], start, axis=0), np.maximum.reduceat(box[:, 1], start, axis=0)], axis=1) \
-        if S else np.zeros((0, 2, 3))
-    return SolidGroups(member=member, start=start, group=group, bounds=bounds)
-
-
 def shaft_blockers(occluders: Occluders, p: Float[NDArray, "m 3"], d: Float[NDArray, "m 3"], r: Float[NDArray, " m"],
                     maybe: Bool[NDArray, "m S"], eta: float, groups: SolidGroups | None = None) -> Bool[NDArray, "m S"]:
     """Of the solids in `maybe`, those that may meet the hull of p and the disc (p + d, r)
     (`_shaft_block`), over blocks of rows holding about _SHAFT_ENTRIES (pair, solid) entries
     each: the temporaries stay bounded however many solids a shaft may meet (a 2,000 m^2 floor
-    with 532 solids was killed for memory without this).  With `groups` the groups' boxes are
-    tested first (`SolidGroups`): the same verdicts, fewer tests."""
-    if groups is not None and len(groups.start) < len(occluders.polyhedra):
+    with 532 solids was killed for memory without this).  The boxes of `groups` (default: the
+    occluders' own) are tested first (`SolidGroups`): the same verdicts, fewer tests."""
+    groups = occluders.groups if groups is None else groups
+    if len(groups.start) < len(occluders.polyhedra):
         near = np.logical_or.reduceat(maybe[:, groups.member], groups.start, axis=1) if len(maybe) else \
             np.zeros((0, len(groups.start)), bool)
         met = _blocks(groups.bounds, p, d, r, near, eta)

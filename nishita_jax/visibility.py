@@ -48,6 +48,7 @@ from typing import Sequence
 import numpy as np
 
 from ._culling import all_culled, behind_codes, outcodes
+from ._exact import exact_blocked, padded_planes, solid_groups
 from ._embree import HAVE_EMBREE, EndsOf, Frame, SegmentEnds, build_frame, classify_ends, float32_verdicts
 from ._tolerance import TOL
 from ._types import ArrayLike, Bool, Float, Int, NDArray
@@ -71,8 +72,6 @@ __all__ = [
 
 #: segments per batch inside a query (bounds the temporaries).
 _CHUNK = 1 << 16
-#: (segment, solid) box tests at once in the exact test
-_EXACT_ENTRIES = 1 << 22
 
 
 # --------------------------------------------------------------------------
@@ -90,50 +89,6 @@ def _bbox_meets(
     return out
 
 
-def _exact_blocked(occ: "Occluders", a: Float[NDArray, "N 3"], b: Float[NDArray, "N 3"], eta: float) -> Bool[NDArray, " N"]:
-    """The referee: a->b (already pulled in) against every solid whose box the segment's box meets.
-
-    The (segment, solid) pairs are found for all solids at once and tested together on the
-    solids' planes padded to one count: a loop over the solids cost a few microseconds per
-    solid per call, which on a floor of 532 solids was most of the hierarchical links' time."""
-    blocked = np.zeros(len(a), dtype=bool)
-    if len(a) == 0:
-        return blocked
-    lo_box, hi_box = occ.bounds[:, 0], occ.bounds[:, 1]  # (P, 3)
-    step = max(1, _EXACT_ENTRIES // max(1, len(occ.polyhedra)))
-    for s in range(0, len(a), step):
-        aa, bb = a[s : s + step], b[s : s + step]
-        lo, hi = np.minimum(aa, bb), np.maximum(aa, bb)
-        meet = np.ones((len(aa), len(lo_box)), dtype=bool)
-        for axis in range(3):
-            meet &= (hi[:, axis, None] >= lo_box[None, :, axis]) & (lo[:, axis, None] <= hi_box[None, :, axis])
-        seg, solid = np.nonzero(meet)
-        for t in range(0, len(seg), _CHUNK):
-            i, k = seg[t : t + _CHUNK], solid[t : t + _CHUNK]
-            hit = _blocked_by_padded_planes(aa[i], bb[i] - aa[i], occ._planes[k], eta)
-            blocked[s + i[hit]] = True
-    return blocked
-
-
-def _blocked_by_padded_planes(
-    a: Float[NDArray, "K 3"], d: Float[NDArray, "K 3"], planes: Float[NDArray, "K F 4"], eta: float
-) -> Bool[NDArray, " K"]:
-    """Does a + t d, 0 < t < 1, enter {F < -eta for every plane} of its own solid? (Cyrus-Beck)
-
-    The planes are padded with (0, 0, 0, -1): a plane every point is inside, parallel to every
-    segment, which changes no verdict."""
-    # inside plane f where t * den < num
-    num = -(np.einsum("kfc,kc->kf", planes[..., :3], a) + (planes[..., 3] + eta))
-    den = np.einsum("kfc,kc->kf", planes[..., :3], d)
-    pos = den > 0.0
-    neg = den < 0.0
-    t = num / np.where(pos | neg, den, 1.0)
-    t_hi = np.min(np.where(pos, t, 1.0), axis=1, initial=1.0)
-    t_lo = np.max(np.where(neg, t, 0.0), axis=1, initial=0.0)
-    parallel_out = np.any(~(pos | neg) & (num <= 0.0), axis=1)
-    return (t_lo < t_hi) & ~parallel_out
-
-
 # --------------------------------------------------------------------------
 # occluders
 
@@ -149,11 +104,12 @@ class Occluders:
 
     polyhedra: tuple of ConvexPolyhedron
     bounds:    (P, 2, 3) float64, per-solid bounding boxes
+    groups:    the solids in groups of nearby ones (`SolidGroups`)
     backend:   'embree', 'numpy' (embreex missing, or `use_embree=False`),
                or 'none' (no solid)
     """
 
-    __slots__ = ("polyhedra", "bounds", "backend", "_frames", "_box", "_planes")
+    __slots__ = ("polyhedra", "bounds", "backend", "groups", "_frames", "_box", "_planes")
 
     def __init__(self, polyhedra: Sequence[ConvexPolyhedron], *, use_embree: bool | None = None) -> None:
         polys = tuple(polyhedra)
@@ -173,11 +129,8 @@ class Occluders:
         else:
             self.backend = "numpy"
         self._frames: dict[float, Frame] = {}
-        # every solid's planes padded to one count (`_blocked_by_padded_planes`)
-        faces = max((len(p.planes) for p in polys), default=0)
-        self._planes = np.tile(np.array([0.0, 0.0, 0.0, -1.0]), (len(polys), faces, 1))
-        for k, p in enumerate(polys):
-            self._planes[k, : len(p.planes)] = p.planes
+        self.groups = solid_groups(self.bounds)
+        self._planes = padded_planes(polys)
         self._box = (
             np.stack([self.bounds[:, 0].min(axis=0), self.bounds[:, 1].max(axis=0)]) if polys else np.zeros((2, 3))
         )
@@ -243,7 +196,7 @@ def _resolve(
     counts.exact += len(idx)
     if len(idx):
         u = np.take(seg, idx, axis=0) * (eps / length[idx])[:, None]
-        out[idx] = _exact_blocked(occ, np.take(a, idx, axis=0) + u, np.take(b, idx, axis=0) - u, eta)
+        out[idx] = exact_blocked(occ.bounds, occ.groups, occ._planes, np.take(a, idx, axis=0) + u, np.take(b, idx, axis=0) - u, eta)
     counts.blocked += int(np.count_nonzero(out))
     return out
 

@@ -284,7 +284,7 @@ def test_the_shaft_test_is_every_piece_against_every_box(scene, mesh, occluders)
     assert np.array_equal(got, want)
     # the groups' boxes first: the same verdicts, whatever the groups' size
     for size in (1, 2, 3):
-        groups = solid_groups(occluders, size)
+        groups = solid_groups(occluders.bounds, size)
         assert sorted(groups.member) == list(range(len(occluders)))
         assert np.array_equal(shaft_blockers(occluders, p, c - p, r, maybe, eta, groups=groups), want)
 
@@ -302,7 +302,7 @@ def test_a_floor_of_solids_in_groups_keeps_the_shaft_verdicts():
     r = rng.uniform(0, 1, 400) * (rng.random(400) < 0.8)
     maybe = rng.random((400, 120)) < 0.9
     want = shaft_blockers(occ, p, c - p, r, maybe, 1e-9)
-    groups = solid_groups(occ)
+    groups = solid_groups(occ.bounds)
     assert len(groups.start) >= 15 and np.bincount(groups.group).max() <= 8
     got = shaft_blockers(occ, p, c - p, r, maybe, 1e-9, groups=groups)
     assert 0 < want.sum() < 0.5 * maybe.sum()

@@ -161,6 +161,26 @@ def test_random_segments_match_referee(use_embree, rng):
     assert 0.1 < np.mean(~want) < 0.9
 
 
+@pytest.mark.parametrize("loop", [0, 10**9])
+def test_the_exact_test_by_solid_and_by_pairs_through_groups_is_the_referee(loop, rng, monkeypatch):
+    """Many solids of several face counts (boxes, tilted hulls) in groups: the exact test gives the
+    referee's verdicts whether it loops over the solids (loop = 0) or pairs segments with the
+    solids of the groups they meet, in one call of many segments and in many calls of few."""
+    from nishita_jax import _exact
+
+    monkeypatch.setattr(_exact, "_LOOP_SEGMENTS", loop)
+    solids, _, _, L = furnished(rng, 60)
+    solids += [box_polyhedron(c, c + rng.uniform(0.05, 0.6, 3)) for c in rng.uniform(0, 4, (30, 3)) * [1.5, 1.2, 0.7]]
+    occ = Occluders(solids, use_embree=False)
+    assert len(occ.groups.start) < len(solids) and len({len(s.planes) for s in solids}) > 1
+    a, b = rng.random((4000, 3)) * [6, 5, 3], rng.random((4000, 3)) * [6, 5, 3]
+    want = ~ref_blocked(solids, a, b, L)
+    assert np.array_equal(segments_visible(occ, a, b, length_scale=L), want)
+    few = np.concatenate([segments_visible(occ, a[k:k + 7], b[k:k + 7], length_scale=L) for k in range(0, 700, 7)])
+    assert np.array_equal(few, want[:700])
+    assert 0.2 < np.mean(~want) < 0.95
+
+
 @pytest.mark.parametrize("use_embree", BACKENDS)
 def test_matrix_matches_referee_and_is_symmetric(use_embree, rng):
     solids, p, nrm, L = furnished(rng, 300)
