@@ -52,16 +52,17 @@ _BIT_PAIR_BYTES = 1 / 8
 #: and a 16 MiB tile (`formfactor.TILE_BYTES`)
 _TILE_BYTES = 16 * 2**20
 #: hierarchical links (`hierarchy`): per point, an upper bound on the links,
-#: LINKS_PER_POINT * n^0.6: furnished rooms grow so (open-plan 549, 801 and 1,154 per
-#: point at 2,267, 4,229 and 7,601 points; computer room 437 at 1,323), an empty room
+#: LINKS_PER_POINT * n^0.6: furnished rooms grow about so (open-plan 367, 503 and 727 per
+#: point at 2,267, 4,229 and 7,601 points, the 2,000 m^2 floor 744 at 15,474; before the
+#: small nodes' member rays 549, 801 and 1,154, computer room 437 at 1,323), an empty room
 #: stays near 175; per link its index, column and factor with the traversal's temporaries
 _LINKS_PER_POINT = 6.5
 _LINKS_EXPONENT = 0.6
 _LINK_BYTES = 64
-#: links built per second, the shaft test and the leaves' rays included (open-plan at
-#: 7,601 points: 8.8 million in 242 s; computer room at 4,185: 4.1 million in 76 s; both
-#: at load average 10 on 2 cores, so an idle machine is faster and the estimate errs long)
-_LINKS_PER_S = 4e4
+#: links built per second, the shaft test and the rays included (open-plan at 7,601
+#: points: 5.5 million in 9.7 s; the floor at 15,474: 11.5 million in 80 s; load about 1
+#: on 2 cores, so a loaded machine is slower and this errs long on an idle one)
+_LINKS_PER_S = 1e5
 #: per (gathering target, mesh point): the float64 row, its visibility and the kernel's copy
 _GATHER_PAIR_BYTES = 8 + 1 + 8
 #: per (light, point): the per-light float64 value, kept, and the shadow test's temporaries

@@ -28,9 +28,9 @@ once per geometry and in NumPy float64:
 mat-vec is a gather of cluster means (one segment sum over the n log n
 memberships) and one segment sum over the links, pure JAX and differentiable.
 In an empty room the links grow as n (about 175 per point); in furnished
-rooms the shaft test opens what passes near a solid's box down to single
-points with rays: links grow as about n^1.6 and rays n^1.8 (`hierarchical_links`
-gives the figures).
+rooms what a solid may block is opened down to nodes of `MEMBERS` points
+and single points with rays: links grow as about n^1.55 and rays n^1.85
+(`hierarchical_links` gives the figures).
 """
 
 from __future__ import annotations
@@ -87,14 +87,15 @@ def hierarchical_links(setting: str) -> bool:
     """Whether a mesh links hierarchically under ``[mesh] links = setting``.
 
     Only when asked: on every room measured here (up to 10^4 points) all pairs cost
-    less (benchmarks/bench_hierarchy.py, both in one process, load average 10 on 2
-    cores): open-plan 5.4, 10.9 and 9.6 times all pairs at 2,267, 4,229 and 7,601
-    points, an empty room 2.0, 4.0 and 3.5 times at 1,208, 4,508 and 9,886.  The empty
-    room's links are n^1.0 (about 175 per point), but in furnished rooms the
-    conservative shaft test opens what passes near a solid's box to single points
-    with rays (open-plan: 690 to 1,764 rays per point over those sizes), and the
-    shaft test is about three quarters of the build.  A rule by size belongs here
-    once a size where it wins is measured.
+    less (benchmarks/bench_hierarchy.py, both in one process, 2 cores): open-plan 2.9,
+    3.4 and 4.3 times all pairs at 2,267, 4,229 and 7,601 points (2026-12-25, load
+    about 1; 5.4, 10.9 and 9.6 times before the build ran its shaft test on far nodes
+    only and sent rays to the members of small ones), an empty room 2.0, 4.0 and 3.5
+    times at 1,208, 4,508 and 9,886 (load 10).  The empty room's links are n^1.0
+    (about 175 per point); in furnished rooms links are 367, 503 and 727 per point
+    and rays 1,471, 2,487 and 4,074 per point over those sizes, about half of all
+    pairs at 7,601 points, and the rays are most of the build.  A rule by size
+    belongs here once a size where it wins is measured.
     """
     return setting == "hierarchical"
 
@@ -344,8 +345,8 @@ def links_of(tree: ClusterTree, positions: Float[NDArray, "n 3"], normals: Float
 
     Each (point, node) pair carries the solids that may block some segment from the point to the
     node's members; a child can only be blocked by what may block its parent, so the set only
-    shrinks on the way down (nodes of more than MEMBERS points are tested), and a single point
-    or small node whose set is empty is visible with no ray.
+    shrinks on the way down (far nodes of more than MEMBERS points are tested), and a single
+    point or small node whose set is empty is visible with no ray.
     Blocks of targets run on `workers` threads (default: one per CPU; the links do not
     depend on it)."""
     if not (0.0 < theta < 1.0):
@@ -390,9 +391,10 @@ def links_of(tree: ClusterTree, positions: Float[NDArray, "n 3"], normals: Float
             blo, bhi = np.take(tree.box_lo, J, axis=0), np.take(tree.box_hi, J, axis=0)
             low = np.einsum("ij,ij->i", nI, 0.5 * (blo + bhi) - np.take(positions, I, axis=0)) - np.einsum("ij,ij->i", np.abs(nI), 0.5 * (bhi - blo))
             far_ok = ~leaf & (rj < theta * dist) & (low > -eta) & (dist - rj > reach)
-            # the boxes only where they save rays: a node of at most MEMBERS points is decided by a
-            # ray to each member if anything may block it (one ray costs about as much as a few
-            # solids' slabs, and a small node's shaft rarely comes out clear where its parent's did not)
+            # the boxes only where they can take a node whole: a near node is opened whatever they
+            # say (their pruning of its children's solids saved fewer rays than it cost: open-plan
+            # at 4,229 points, one thread, 11.3 s against 9.3 s), and a node of at most MEMBERS
+            # points, or a single point, is decided by a ray to each member if anything may block it
             big = np.flatnonzero(far_ok & (tree.stop[J] - tree.start[J] > MEMBERS)) if S else np.zeros(0, np.int64)
             if len(big):
                 M[big] = np.packbits(shaft_blockers(occluders, np.take(positions, I[big], axis=0), d[big], rj[big],
