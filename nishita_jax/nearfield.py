@@ -76,6 +76,8 @@ NEAR_FIELD_CELLS = 4.0
 
 #: pairs per thread of the exact near field (fewer are not worth a thread).
 _PAIRS_PER_THREAD = 20_000
+#: the most pairs of the exact near field in one chunk (its clipping holds a few kB per pair)
+_MAX_CHUNK = 1 << 16
 
 
 def kernel_r2_min(cell_size: Float[NDArray, " n"]) -> Float[NDArray, " n"]:
@@ -489,6 +491,19 @@ def _close_pairs(
     return np.concatenate([a, b]), np.concatenate([b, a])
 
 
+def _off_plane_and_visible(points: Float[NDArray, "n 3"], normals: Float[NDArray, "n 3"], i: Int[NDArray, " m"],
+                           j: Int[NDArray, " m"], visibility: PackedVisibility, eps: float) -> Bool[NDArray, " m"]:
+    """The pairs off one plane (on one, kernel = exact = 0) that see each other, in blocks: a floor's
+    6.7 million close pairs held 1.2 GiB of gathered coordinates at once."""
+    keep = np.zeros(len(i), bool)
+    for s in range(0, len(i), PAIR_CHUNK):
+        a, b = i[s:s + PAIR_CHUNK], j[s:s + PAIR_CHUNK]
+        d = np.take(points, b, axis=0) - np.take(points, a, axis=0)
+        coplanar = (np.abs((np.take(normals, a, axis=0) * d).sum(axis=1)) <= eps) & (np.abs((np.take(normals, b, axis=0) * d).sum(axis=1)) <= eps)
+        keep[s:s + PAIR_CHUNK] = ~coplanar & visibility.pair_visible(a, b)
+    return keep
+
+
 def near_field(
     points: Float[NDArray, "n 3"],
     normals: Float[NDArray, "n 3"],
@@ -529,29 +544,27 @@ def near_field(
         return NearField(empty, empty, np.zeros(0), np.zeros(0), r2_min, float(c), time.perf_counter() - t0)
     scale = length_scale_of(points, cells.poly)
     i, j = _close_pairs(points, cell_size, c)
-    # neighbours on the same plane (most of them) have kernel = exact = 0
-    pi, pj = np.take(points, i, axis=0), np.take(points, j, axis=0)
-    ni, nj = np.take(normals, i, axis=0), np.take(normals, j, axis=0)
-    d = pj - pi
-    eps = TOL.on_surface * scale
-    coplanar = (np.abs((ni * d).sum(axis=1)) <= eps) & (np.abs((nj * d).sum(axis=1)) <= eps)
-    keep = np.flatnonzero(~coplanar & visibility.pair_visible(i, j))
+    keep = _off_plane_and_visible(points, normals, i, j, visibility, TOL.on_surface * scale)
     i, j = i[keep], j[keep]
-    pi, pj, ni, nj = (np.take(x, keep, axis=0) for x in (pi, pj, ni, nj))
-    # chunks on threads: the exact factor is vectorised NumPy, which releases the GIL
-    # (several chunks per thread, so that a long stage can say how far it is)
+
+    def one(k: Int[NDArray, " k"]) -> tuple[Float[NDArray, " k"], Bool[NDArray, " k"], Float[NDArray, " k"]]:
+        a, b = i[k], j[k]
+        return (*_exact_pairs(points, normals, cells, a, b, scale), point_factor_pairs(
+            points[a], normals[a], points[b], normals[b], area[b], np.maximum(r2_min[a], r2_min[b])))
+
+    # chunks on threads: the exact factor is vectorised NumPy, which releases the GIL (several
+    # chunks per thread, so that a long stage can say how far it is; none over _MAX_CHUNK pairs)
     threads = max(1, min(os.cpu_count() or 1, len(i) // _PAIRS_PER_THREAD))
-    chunks = np.array_split(np.arange(len(i)), max(1, min(8 * threads, len(i) // _PAIRS_PER_THREAD)))
+    count = max(1, min(8 * threads, len(i) // _PAIRS_PER_THREAD), -(-len(i) // _MAX_CHUNK))
+    chunks = np.array_split(np.arange(len(i)), count)
     progress = Progress(f"near field of {len(i)} pairs", len(i), quiet=1.0)
     parts = []
     with concurrent.futures.ThreadPoolExecutor(threads) as pool:
-        for part in pool.map(lambda k: _exact_pairs(points, normals, cells, i[k], j[k], scale), chunks):
+        for part in pool.map(one, chunks):
             parts.append(part)
-            progress.update(sum(len(e) for e, _ in parts))
+            progress.update(sum(len(e) for e, _, _ in parts))
     progress.close()
-    exact, facing = np.concatenate([e for e, _ in parts]), np.concatenate([f for _, f in parts])
-    r2 = np.maximum(r2_min[i], r2_min[j])
-    kernel = point_factor_pairs(pi, ni, pj, nj, area[j], r2)
+    exact, facing, kernel = (np.concatenate(x) for x in zip(*parts))
     keep = facing | (kernel != 0.0)
     i, j, exact, kernel = i[keep], j[keep], exact[keep], kernel[keep]
     order = np.lexsort((j, i))

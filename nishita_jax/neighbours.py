@@ -11,6 +11,8 @@ queries it served). Results are the same pairs as ``cKDTree``'s
 
 from __future__ import annotations
 
+from typing import Iterator
+
 import numpy as np
 
 from ._types import Float, Int, NDArray
@@ -20,6 +22,9 @@ __all__ = ["pairs_between", "pairs_within", "count_within"]
 #: cells per axis at most: the keys of three axes fit in 63 bits (a radius far
 #: below the points' spread gets wider cells: still right, only more candidates)
 _MAX_CELLS = 1 << 20
+
+#: candidate pairs per block of queries (`_candidates`): about 24 bytes each, and their filters
+_BLOCK_CANDIDATES = 1 << 22
 
 _OFFSETS = np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij"), axis=-1).reshape(-1, 3)
 
@@ -37,8 +42,10 @@ def _key(c: Int[NDArray, "k 3"]) -> Int[NDArray, " k"]:
 
 
 def _candidates(a: Float[NDArray, "n 3"], b: Float[NDArray, "m 3"], r: float
-                ) -> tuple[Int[NDArray, " k"], Int[NDArray, " k"], Float[NDArray, " k"]]:
-    """(i, j, squared distance) of every a_i, b_j in neighbouring cells, unsorted (a superset)."""
+                ) -> Iterator[tuple[Int[NDArray, " k"], Int[NDArray, " k"], Float[NDArray, " k"]]]:
+    """(i, j, squared distance) of every a_i, b_j in neighbouring cells (a superset), in blocks of
+    consecutive i holding about _BLOCK_CANDIDATES pairs each: the candidates are several times the
+    pairs kept, and a floor's 6.7 million near pairs held 1.2 GiB of them at once."""
     ca, cb = _cells(a, b, r)
     kb = _key(cb)
     order = np.argsort(kb, kind="stable")
@@ -47,13 +54,18 @@ def _candidates(a: Float[NDArray, "n 3"], b: Float[NDArray, "m 3"], r: float
     keys = _key((ca[:, None, :] + _OFFSETS[None]).reshape(-1, 3))
     start = np.searchsorted(kb, keys, side="left")
     count = np.searchsorted(kb, keys, side="right") - start
-    nonempty = np.flatnonzero(count)
-    start, count = start[nonempty], count[nonempty]
-    total = int(count.sum())
-    qi = np.repeat(nonempty // len(_OFFSETS), count)
-    first = np.repeat(start - (np.cumsum(count) - count), count)
-    qj = order[first + np.arange(total)]
-    return qi, qj, _distance(a, b, qi, qj, square=True)
+    per_query = np.cumsum(count.reshape(len(a), len(_OFFSETS)).sum(axis=1))
+    cuts = np.searchsorted(per_query, np.arange(_BLOCK_CANDIDATES, int(per_query[-1]) if len(a) else 0, _BLOCK_CANDIDATES))
+    bounds = np.unique(np.concatenate([[0], cuts + 1, [len(a)]])) if len(a) else np.zeros(1, np.int64)
+    for q0, q1 in zip(bounds[:-1], bounds[1:]):
+        s, c = start[q0 * len(_OFFSETS):q1 * len(_OFFSETS)], count[q0 * len(_OFFSETS):q1 * len(_OFFSETS)]
+        nonempty = np.flatnonzero(c)
+        s, c = s[nonempty], c[nonempty]
+        total = int(c.sum())
+        qi = q0 + np.repeat(nonempty // len(_OFFSETS), c)
+        first = np.repeat(s - (np.cumsum(c) - c), c)
+        qj = order[first + np.arange(total)]
+        yield qi, qj, _distance(a, b, qi, qj, square=True)
 
 
 def _distance(a: Float[NDArray, "n 3"], b: Float[NDArray, "m 3"], i: Int[NDArray, " k"], j: Int[NDArray, " k"], *,
@@ -72,16 +84,18 @@ def pairs_between(a: Float[NDArray, "n 3"], b: Float[NDArray, "m 3"], r: float
     b = np.asarray(b, dtype=np.float64).reshape(-1, 3)
     if len(a) == 0 or len(b) == 0 or not r >= 0.0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
-    qi, qj, d2 = _candidates(a, b, float(r))
-    # the square (a cheap superset first), then the distance itself against r
-    near = d2 <= r * r * (1.0 + 1e-12)
-    qi, qj = qi[near], qj[near]
-    d = _distance(a, b, qi, qj)
-    keep = d <= r
-    qi, qj, d = qi[keep], qj[keep], d[keep]
-    # qi runs in order already: sort each row's j only
-    s = np.lexsort((qj, qi))
-    return qi[s], qj[s], d[s]
+    parts = []
+    for qi, qj, d2 in _candidates(a, b, float(r)):
+        # the square (a cheap superset first), then the distance itself against r
+        near = d2 <= r * r * (1.0 + 1e-12)
+        qi, qj = qi[near], qj[near]
+        d = _distance(a, b, qi, qj)
+        keep = d <= r
+        qi, qj, d = qi[keep], qj[keep], d[keep]
+        # qi runs in order already, block after block: sort each row's j only
+        o = np.lexsort((qj, qi))
+        parts.append((qi[o], qj[o], d[o]))
+    return tuple(np.concatenate(x) for x in zip(*parts)) if parts else (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
 
 
 def pairs_within(points: Float[NDArray, "n 3"], r: float) -> Int[NDArray, "p 2"]:
@@ -97,8 +111,9 @@ def count_within(points: Float[NDArray, "n 3"], r: Float[NDArray, " n"]) -> Int[
     if len(r) == 0:
         return np.zeros(0, np.int64)
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    i, j, d2 = _candidates(p, p, float(r.max()))
-    near = d2 <= (r[i] * r[i]) * (1.0 + 1e-12)
-    i, j = i[near], j[near]
-    i = i[_distance(p, p, i, j) <= r[i]]
-    return np.bincount(i, minlength=len(r))
+    out = np.zeros(len(r), np.int64)
+    for i, j, d2 in _candidates(p, p, float(r.max())):
+        near = d2 <= (r[i] * r[i]) * (1.0 + 1e-12)
+        i, j = i[near], j[near]
+        out += np.bincount(i[_distance(p, p, i, j) <= r[i]], minlength=len(r))
+    return out

@@ -104,7 +104,12 @@ def test_chebyshev_ball_and_corners_match_highs_and_qhull(seed, n):
     assert abs(volume - ConvexHull(corners).volume) < 1e-9 * max(1.0, volume)
 
 
-def test_neighbours_are_the_k_d_trees_pairs():
+@pytest.mark.parametrize("block", [1 << 22, 97])
+def test_neighbours_are_the_k_d_trees_pairs(block, monkeypatch):
+    """The same pairs as scipy's k-d tree, whether the candidates come in one block or in many."""
+    from nishita_jax import neighbours
+
+    monkeypatch.setattr(neighbours, "_BLOCK_CANDIDATES", block)
     rng = np.random.default_rng(3)
     for n, m, r in [(800, 120, 0.6), (300, 300, 0.01), (200, 20, 9.0), (50, 50, 0.0)]:
         a = rng.random((n, 3)) * [6, 4, 2.8]
