@@ -219,7 +219,7 @@ def floor_dict() -> dict:
               for x in np.arange(2.0, sx, 4.0) for y in np.arange(2.0, sy, 4.0)
               if not any(a - 0.5 < x < b + 0.5 and c - 0.5 < y < e + 0.5 for a, b, c, e in cores)]
     sensors += [_sensor("core-1 west face", (10.0, 20.0, 1.5), (-1, 0, 0)), _sensor("core-2 east face", (40.0, 20.0, 1.5), (1, 0, 0)),
-                _sensor("floor centre", (25.0, 15.0, 0.0), (0, 0, 1)), _sensor("ceiling centre", (25.0, 20.0, sz), (0, 0, -1)),
+                _sensor("floor centre", (25.0, 15.0, 0.0), (0, 0, 1)), _sensor("ceiling centre", (25.0, 17.0, sz), (0, 0, -1)),  # off the column at 25, 20 (its top covers the ceiling: 0 lux)
                 _sensor("south wall 1.5 m", (25.0, 0.0, 1.5), (0, 1, 0)), _sensor("west wall 1.5 m", (0.0, 20.0, 1.5), (1, 0, 0))]
     sensors += _ceiling_corners(_FLOOR_SIZE, 0.15)
     materials = {"wall": 0.6, "floor": 0.2, "ceiling": 0.8, "desk": 0.45, "partition": 0.5, "column": 0.5}
