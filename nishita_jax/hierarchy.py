@@ -76,8 +76,8 @@ QUADRATURE_DEPTH = 4
 #: more than _CHUNK_SOLIDS solids, whose (pair, solid) masks grow with them)
 _TARGET_CHUNK = 256
 _CHUNK_SOLIDS = 32
-#: nodes of at most this many points skip the shaft test: where some solid may block them, a
-#: far one gets a ray to each member instead of being opened (open-plan at 4,229 and 7,601
+#: far nodes of at most this many points skip the shaft test: where some solid may block them,
+#: they get a ray to each member instead of being opened (open-plan at 4,229 and 7,601
 #: points: links 801 -> 503 and 1,154 -> 727 per point, the build 2-3 times faster, every far
 #: link still wholly visible)
 MEMBERS = 16

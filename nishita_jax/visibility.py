@@ -75,7 +75,7 @@ _CHUNK = 1 << 16
 
 
 # --------------------------------------------------------------------------
-# the exact test
+# boxes (the exact test itself is `_exact.exact_blocked`)
 
 
 def _bbox_meets(
