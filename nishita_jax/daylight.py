@@ -46,7 +46,7 @@ from .geometry import ConvexPolyhedron, polygon_area, polygon_normal
 from .lights import Light
 from .penumbra import CutPolygons, EdgeTerms, visible_polygon_illuminance
 from .rules import LightTable, Rule
-from .shadows import Shadowed, cone_planes, triage
+from .shadows import Shadowed, VolumeStore, cone_planes, triage
 from .sky import SkyModel, SkyPiece, polynomial_edge_terms
 
 __all__ = [
@@ -284,12 +284,12 @@ def _cones_meet(cones: Sequence[tuple[NDArray, NDArray, NDArray]], rows: NDArray
 
 def _window_shadowed(points: NDArray, normals: NDArray, window: Window, cuts: Sequence[_Cut],
                      occluders: Sequence[ConvexPolyhedron], owner: NDArray, obstructions: Sequence[ConvexPolyhedron],
-                     length_scale: float) -> Shadowed:
+                     length_scale: float, store: VolumeStore | None = None) -> Shadowed:
     """One window's shadow test: the inside solids' shadow volumes on the whole window, then
     the exact penumbra of each cut with the near solids and every outside obstruction."""
     per_cut = _cuts_free(points, normals, window, cuts)
     free = per_cut.sum(axis=0)
-    sorted_ = triage(free, points, window.vertices, occluders, owner, length_scale, planar=True)
+    sorted_ = triage(free, points, window.vertices, occluders, owner, length_scale, planar=True, store=store)
     outside = _outside_parts(window, obstructions)
     rows, near = sorted_.rows, sorted_.near
     settled = sorted_.settled
@@ -390,8 +390,8 @@ class _WindowLight(Light):
         c = np.concatenate([_window_corners(self.windows)] + [o.vertices for o in self.obstructions])
         return float(np.linalg.norm(np.ptp(c, axis=0)))
 
-    def shadowed(self, points, normals, free, *, occluders, owner, length_scale) -> Shadowed:
-        parts = [_window_shadowed(points, normals, w, self.cuts_for(w), occluders, owner, self.obstructions, length_scale)
+    def shadowed(self, points, normals, free, *, occluders, owner, length_scale, store=None) -> Shadowed:
+        parts = [_window_shadowed(points, normals, w, self.cuts_for(w), occluders, owner, self.obstructions, length_scale, store)
                  for w in self.windows]
         return _merge(parts, len(points))
 

@@ -54,7 +54,7 @@ from .geometry import ConvexPolyhedron, inside_polygon, polygon_area, polygon_no
 from .ies import MAX_CANDELA, Photometry, c0_across_aim, ies_candela_toward, load_ies
 from .ldt import Eulumdat, load_ldt
 from .penumbra import polygon_source_shadowed
-from .shadows import Shadowed, linear_source_shadowed, point_source_shadowed
+from .shadows import Shadowed, VolumeStore, linear_source_shadowed, point_source_shadowed
 
 __all__ = [
     "Light",
@@ -133,11 +133,14 @@ class Light(abc.ABC):
         occluders: Sequence[ConvexPolyhedron],
         owner: Int[NDArray, " N"],
         length_scale: float,
+        store: VolumeStore | None = None,
     ) -> Shadowed:
         """The shadow test: `free` (N,) is `illuminance` at the points (unit normals).
 
         owner (N,) is the index into `occluders` of the solid each point lies
-        on (-1: none); a point is never shadowed by its own solid.
+        on (-1: none); a point is never shadowed by its own solid.  store: the
+        shadow volumes kept between the passes of one prepare (`VolumeStore`);
+        a source without volumes ignores it.
         """
 
     def seen(
@@ -219,7 +222,7 @@ class PointLight(Light):
     def illuminance(self, points: Float[NDArray, "N 3"], normals: Float[NDArray, "N 3"]) -> Float[NDArray, " N"]:
         return point_illuminance(points, normals, self.position, self.intensity)
 
-    def shadowed(self, points, normals, free, *, occluders, owner, length_scale) -> Shadowed:
+    def shadowed(self, points, normals, free, *, occluders, owner, length_scale, store=None) -> Shadowed:
         return point_source_shadowed(free, points, self.position, occluders, owner, length_scale)
 
     def to_dict(self) -> dict[str, object]:
@@ -281,7 +284,7 @@ class IESPointLight(Light):
     def illuminance(self, points: Float[NDArray, "N 3"], normals: Float[NDArray, "N 3"]) -> Float[NDArray, " N"]:
         return point_illuminance(points, normals, self.position, self.intensity_toward(points))
 
-    def shadowed(self, points, normals, free, *, occluders, owner, length_scale) -> Shadowed:
+    def shadowed(self, points, normals, free, *, occluders, owner, length_scale, store=None) -> Shadowed:
         return point_source_shadowed(free, points, self.position, occluders, owner, length_scale)
 
     #: the scene-file key that names the file
@@ -372,8 +375,8 @@ class LinearLight(Light):
     def illuminance(self, points: Float[NDArray, "N 3"], normals: Float[NDArray, "N 3"]) -> Float[NDArray, " N"]:
         return segment_illuminance(points, normals, self.start, self.end, self.intensity)
 
-    def shadowed(self, points, normals, free, *, occluders, owner, length_scale) -> Shadowed:
-        return linear_source_shadowed(free, points, normals, self.start, self.end, self.intensity, occluders, owner, length_scale)
+    def shadowed(self, points, normals, free, *, occluders, owner, length_scale, store=None) -> Shadowed:
+        return linear_source_shadowed(free, points, normals, self.start, self.end, self.intensity, occluders, owner, length_scale, store)
 
     def to_dict(self) -> dict[str, object]:
         return {"type": "linear", "start": _list(self.start), "end": _list(self.end), "intensity": self.intensity}
@@ -414,8 +417,8 @@ class AreaLight(Light):
     def illuminance(self, points: Float[NDArray, "N 3"], normals: Float[NDArray, "N 3"]) -> Float[NDArray, " N"]:
         return polygon_illuminance(points, normals, self.vertices, self.luminance)
 
-    def shadowed(self, points, normals, free, *, occluders, owner, length_scale) -> Shadowed:
-        return polygon_source_shadowed(free, points, normals, self.vertices, self.luminance, occluders, owner, length_scale)
+    def shadowed(self, points, normals, free, *, occluders, owner, length_scale, store=None) -> Shadowed:
+        return polygon_source_shadowed(free, points, normals, self.vertices, self.luminance, occluders, owner, length_scale, store)
 
     def seen(self, origins, directions, nearest, *, length_scale) -> Seen:
         """Seen from its emitting (counter-clockwise) side, within `TOL.on_surface` of its outline."""
@@ -464,7 +467,7 @@ class PolyhedronLight(Light):
     def illuminance(self, points: Float[NDArray, "N 3"], normals: Float[NDArray, "N 3"]) -> Float[NDArray, " N"]:
         return polyhedron_illuminance(points, normals, self.polyhedron, self.luminance)
 
-    def shadowed(self, points, normals, free, *, occluders, owner, length_scale) -> Shadowed:
+    def shadowed(self, points, normals, free, *, occluders, owner, length_scale, store=None) -> Shadowed:
         """Each face that faces a point is an area source of its own; a point is lit
         (or in umbra) only if it is so for every face that reaches it."""
         n = len(points)
@@ -476,7 +479,7 @@ class PolyhedronLight(Light):
         for k in range(len(self.polyhedron.faces)):
             verts = self.polyhedron.face_polygon(k)
             face_free = polygon_illuminance(points, normals, verts, self.luminance)
-            face = polygon_source_shadowed(face_free, points, normals, verts, self.luminance, occluders, owner, length_scale)
+            face = polygon_source_shadowed(face_free, points, normals, verts, self.luminance, occluders, owner, length_scale, store)
             total += face.illuminance
             reached = face_free > 0.0
             all_lit &= face.lit | ~reached
@@ -589,6 +592,7 @@ def direct_illuminance(
     owner: Int[NDArray, " N"] | None = None,
     length_scale: float,
     shadows: bool = True,
+    store: VolumeStore | None = None,
 ) -> DirectResult:
     """Direct illuminance (lux) of every light at every point, with umbrae and penumbrae.
 
@@ -602,6 +606,7 @@ def direct_illuminance(
     length_scale: the scene's size (`Scene.length_scale`), the unit of every
         tolerance.
     shadows: False gives the unoccluded values (and counts every reached point as lit).
+    store: the sources' shadow volumes, kept between the calls of one prepare (`VolumeStore`).
     """
     points, normals, occluders, owner = _receivers(points, normals, occluders, owner, length_scale)
     n = len(points)
@@ -617,7 +622,7 @@ def direct_illuminance(
             raise ArgumentError(f"light {li} is a {type(light).__name__}, not a scene light")
         free = light.illuminance(points, normals)
         if shadows and occluders and n:
-            result = light.shadowed(points, normals, free, occluders=occluders, owner=owner, length_scale=length_scale)
+            result = light.shadowed(points, normals, free, occluders=occluders, owner=owner, length_scale=length_scale, store=store)
         else:
             result = Shadowed.unoccluded(free)
         per_light[li] = result.illuminance

@@ -66,7 +66,7 @@ from ._tolerance import TOL
 from ._types import Bool, Float, Int, NDArray
 from .direct import lambert_edge_terms
 from .geometry import ConvexPolyhedron, plane_basis, polygon_normal
-from .shadows import Shadowed, cone_planes, dot_rows, triage
+from .shadows import Shadowed, VolumeStore, cone_planes, dot_rows, triage
 
 __all__ = ["visible_polygon_illuminance", "polygon_source_shadowed", "CutPolygons"]
 
@@ -635,13 +635,15 @@ def polygon_source_shadowed(
     occluders: Sequence[ConvexPolyhedron],
     owner: Int[NDArray, " N"],
     length_scale: float,
+    store: VolumeStore | None = None,
 ) -> Shadowed:
-    """The shadow test of a convex polygon source: its shadow volumes, then the exact path.
+    """The shadow test of a convex polygon source: its shadow volumes (from `store` if given),
+    then the exact path.
 
     free: (N,) its unoccluded illuminance at the points.
     """
     vertices = np.asarray(vertices, dtype=np.float64)
-    sorted_ = triage(free, points, vertices, occluders, owner, length_scale, planar=True)
+    sorted_ = triage(free, points, vertices, occluders, owner, length_scale, planar=True, store=store)
     rows = sorted_.rows
     if not len(rows):
         return sorted_.settled

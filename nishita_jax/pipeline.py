@@ -38,6 +38,7 @@ from .formfactor import AbstractFormFactors, DenseFormFactors, mesh_operator
 from .geometry import ConvexPolyhedron
 from .hierarchy import hierarchical_links, hierarchical_operator
 from .lights import DirectResult, direct_illuminance
+from .shadows import VolumeStore
 from .mesh import Mesh, build_mesh
 from .model import Method, ModelArrays, illuminance_model, warm_started
 from .refine import REFINEMENT, Refinement, importance, node_count, node_variation, proximity, refined_plans
@@ -216,7 +217,7 @@ def _prepare_on(scene: Scene, width: float, lit: TargetLight, plans: list[FacePl
     shadows = scene.solve.shadows
     targets, direct_targets = lit.targets, lit.direct
     target_face, _, covered = targets_on_faces(scene, mesh, targets)
-    direct_mesh = _direct_light(scene, mesh, positions, occluder_polys)
+    direct_mesh = _direct_light(scene, mesh, positions, occluder_polys, lit.store)
     clock.lap("direct")
 
     occluders = Occluders(occluder_polys)
@@ -268,16 +269,18 @@ def _spread(prepared: Prepared, devices: DeviceMesh | None) -> Prepared:
                                basis=replicate(prepared.basis, devices), device_mesh=devices, operator_unshadowed=None if alt is None else shard_operator(alt, devices))
 
 
-def _direct_light(scene: Scene, mesh: Mesh, positions: Float[NDArray, "n 3"], occluders: list[ConvexPolyhedron]) -> DirectResult:
-    """Direct illuminance with shadows (Appendix) at the mesh points, each varying cell's its mean over the cell."""
+def _direct_light(scene: Scene, mesh: Mesh, positions: Float[NDArray, "n 3"], occluders: list[ConvexPolyhedron],
+                  store: VolumeStore) -> DirectResult:
+    """Direct illuminance with shadows (Appendix) at the mesh points, each varying cell's its mean over the cell;
+    the sources' shadow volumes from `store`."""
     scale, shadows = scene.length_scale, scene.solve.shadows
     mesh_owner = _owner_of_points(scene, mesh.surface)
     direct_mesh = direct_illuminance(positions, mesh.normals, scene.lights, occluders, owner=mesh_owner,
-                                     length_scale=scale, shadows=shadows)
+                                     length_scale=scale, shadows=shadows, store=store)
     # what a cell emits is its mean direct light: integrate it where it varies across the cell
     def direct_at(light: int, points: NDArray, own: NDArray) -> NDArray:
         return direct_illuminance(points, mesh.normals[own], scene.lights[light : light + 1], occluders,
-                                  owner=mesh_owner[own], length_scale=scale, shadows=shadows).total
+                                  owner=mesh_owner[own], length_scale=scale, shadows=shadows, store=store).total
 
     L = len(scene.lights)
     if mesh.n and L:

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import functools
 import os
 import time
 from typing import Callable, Protocol, Sequence, runtime_checkable
@@ -47,6 +48,7 @@ from .geometry import inside_polygon, polygon_normal
 from . import mesh as mesh_lookup
 from . import pictures
 from .lights import DirectResult, Light, direct_illuminance
+from .shadows import VolumeStore
 from .mesh import Mesh
 from .rays import DEFAULT_CHUNK, Hit, camera_rays, cast_rays
 from .scene import Camera, Scene
@@ -486,7 +488,10 @@ def render(
     samples = int(camera.samples if samples is None else samples)
     t_start = time.perf_counter()
     seconds = {"rays": 0.0, "direct": 0.0, "indirect": 0.0, "shading": 0.0}
-    light = _Light(scene, mesh, indirect_at_points, indirect_unshadowed, direct_illuminance if direct_fn is None else direct_fn,
+    # the sources' shadow volumes once for the whole picture, not once per block of pixels
+    store = VolumeStore(tuple(s.polyhedron for s in scene.solids), scene.length_scale, scene.length_scale)
+    direct = functools.partial(direct_illuminance, store=store) if direct_fn is None else direct_fn
+    light = _Light(scene, mesh, indirect_at_points, indirect_unshadowed, direct,
                    mesh_lookup if lookup is None else lookup, face_reflectance(scene) if scene.surfaces else np.zeros(0),
                    _Colour.of(scene, indirect_rgb) if scene.has_colour else None)
     shape = (int(camera.height), int(camera.width), samples)

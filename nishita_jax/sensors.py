@@ -35,6 +35,7 @@ from ._tolerance import TOL
 from ._types import Bool, Float, Int, NDArray
 from .gather import mesh_gather_matrix, visible_fraction
 from .lights import DirectResult, direct_illuminance
+from .shadows import VolumeStore
 from .linear import LINEAR_REACH, linear_near_field
 from .geometry import inside_polygon, points_inside
 from .mesh import Mesh, interpolation_cells, interpolation_weights, mesh_face_of
@@ -93,11 +94,13 @@ def scene_targets(scene: Scene, *, read: bool = True) -> Targets:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class TargetLight:
-    """The targets and their direct light, which no mesh changes: one per `pipeline.prepare`, for all its passes."""
+    """The targets and their direct light, which no mesh changes: one per `pipeline.prepare`, for all its passes;
+    store: the sources' shadow volumes built for it, which every pass's direct light uses again."""
 
     targets: Targets
     direct: DirectResult
     seconds: float
+    store: VolumeStore
 
     def charged(self, seconds: dict[str, float]) -> dict[str, float]:
         """A pass's seconds with this direct light's added to its direct stage."""
@@ -109,9 +112,11 @@ def target_light(scene: Scene, *, read: bool) -> TargetLight:
     t0 = time.perf_counter()
     targets = scene_targets(scene, read=read)
     _, owner, _ = targets_on_faces(scene, None, targets)
-    direct = direct_illuminance(targets.points, targets.normals, scene.lights, [s.polyhedron for s in scene.solids], owner=owner,
-                                length_scale=scene.length_scale, shadows=scene.solve.shadows)
-    return TargetLight(targets, direct, time.perf_counter() - t0)
+    occluders = [s.polyhedron for s in scene.solids]
+    store = VolumeStore(tuple(occluders), scene.length_scale, scene.length_scale)
+    direct = direct_illuminance(targets.points, targets.normals, scene.lights, occluders, owner=owner,
+                                length_scale=scene.length_scale, shadows=scene.solve.shadows, store=store)
+    return TargetLight(targets, direct, time.perf_counter() - t0, store)
 
 
 def targets_on_faces(scene: Scene, mesh: Mesh | None, targets: Targets) -> tuple[Int[NDArray, " T"], Int[NDArray, " T"], Bool[NDArray, " T"]]:

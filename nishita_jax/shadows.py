@@ -68,6 +68,7 @@ from .polytopes import SMALL_POINTS, hull_planes
 
 __all__ = [
     "ShadowVolumes",
+    "VolumeStore",
     "Shadowed",
     "Triage",
     "cone_planes",
@@ -315,6 +316,36 @@ def source_reach(points: Float[NDArray, "N 3"], vertices: Float[NDArray, "m 3"])
     return float(np.linalg.norm(corners[:, None] - vertices[None], axis=-1).max())
 
 
+@dataclasses.dataclass(eq=False)
+class VolumeStore:
+    """Each source's shadow volumes against one scene's solids, built once for every direct-light
+    pass of a prepare (the targets, the mesh points, the cells where the light varies).
+
+    Building them is most of the direct light where solids are many (the 2,000 m^2 floor: about
+    1.5 s per source against 532 solids, in each of the three passes).  They are built with
+    `reach` (every point of the scene lies within it of every source vertex), so one build serves
+    every pass (a scene's `length_scale`, the diagonal of its surfaces and sources, holds every
+    point inside them); a pass with other solids, another length scale or a longer reach builds
+    its own.  Owned by its caller, never shared between scenes."""
+
+    occluders: tuple[ConvexPolyhedron, ...]
+    reach: float
+    length_scale: float
+    built: dict[tuple[bool, bytes], ShadowVolumes] = dataclasses.field(default_factory=dict)
+
+    def volumes(self, vertices: Float[NDArray, "m 3"], occluders: Sequence[ConvexPolyhedron], *, reach: float,
+                planar: bool, length_scale: float) -> ShadowVolumes:
+        """`shadow_volumes` of the source, from the store where it serves these solids and this reach."""
+        mine = (len(occluders) == len(self.occluders) and length_scale == self.length_scale and reach <= self.reach
+                and all(a is b for a, b in zip(occluders, self.occluders)))
+        if not mine:
+            return shadow_volumes(vertices, occluders, reach=reach, length_scale=length_scale, planar=planar)
+        key = (bool(planar), np.asarray(vertices, dtype=np.float64).tobytes())
+        if key not in self.built:
+            self.built[key] = shadow_volumes(vertices, occluders, reach=self.reach, length_scale=length_scale, planar=planar)
+        return self.built[key]
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Triage:
     """The points a source reaches, sorted by its shadow volumes.
@@ -349,11 +380,12 @@ def triage(
     length_scale: float,
     *,
     planar: bool,
+    store: VolumeStore | None = None,
 ) -> Triage:
     """Sort the points the source with these vertices reaches into lit, umbra and exact.
 
     free: (N,) its unoccluded illuminance (0: not reached, settled with no
-    work); vertices and planar as in `shadow_volumes`.  A point inside an
+    work); vertices and planar as in `shadow_volumes`, built once in `store` if given.  A point inside an
     umbra volume gets 0, a point outside every penumbra volume keeps its free
     value, the others are returned as `Triage.rows` for the exact path.
     """
@@ -366,7 +398,8 @@ def triage(
         return Triage(Shadowed(e, lit, umbra, exact), (), active, np.zeros((0, len(occluders)), dtype=bool))
     margin = TOL.ray_offset * length_scale
     reach = source_reach(points[active], vertices)
-    vol = shadow_volumes(vertices, occluders, reach=reach, length_scale=length_scale, planar=planar)
+    vol = (shadow_volumes(vertices, occluders, reach=reach, length_scale=length_scale, planar=planar) if store is None
+           else store.volumes(vertices, occluders, reach=reach, planar=planar, length_scale=length_scale))
     um, near = classify_points(points[active], vol, owner[active], margin)
     go = ~um & near.any(axis=1)
     umbra[active[um]] = True
@@ -485,10 +518,11 @@ def linear_source_shadowed(
     occluders: Sequence[ConvexPolyhedron],
     owner: Int[NDArray, " N"],
     length_scale: float,
+    store: VolumeStore | None = None,
 ) -> Shadowed:
     """The shadow test of a linear source: its ends' volumes, then the visible intervals."""
     ends = np.stack([np.asarray(start, dtype=np.float64), np.asarray(end, dtype=np.float64)])
-    sorted_ = triage(free, points, ends, occluders, owner, length_scale, planar=False)
+    sorted_ = triage(free, points, ends, occluders, owner, length_scale, planar=False, store=store)
     rows = sorted_.rows
     if not len(rows):
         return sorted_.settled

@@ -36,7 +36,7 @@ from nishita_jax.lights import (
 )
 from nishita_jax.scene import Scene
 from nishita_jax.scenefile import scene_from_dict, scene_to_dict
-from nishita_jax.shadows import Shadowed
+from nishita_jax.shadows import Shadowed, VolumeStore
 
 EXAMPLES = os.path.join(os.path.dirname(nishita_jax.__file__), "examples")
 PHOTOMETRY = load_ies(os.path.join(EXAMPLES, "downlight.ies"))
@@ -146,6 +146,43 @@ def test_shadow_test_settles_each_reached_point_once(kind, rng):
     np.testing.assert_array_equal(got.illuminance[got.lit], free[got.lit])
     assert np.all(got.illuminance[got.umbra] == 0.0) and got.umbra.any()
     assert np.all(got.illuminance <= free * (1 + 1e-12) + 1e-12)
+
+
+@pytest.mark.parametrize("kind", LIGHTS)
+def test_a_volume_store_builds_each_source_once_and_changes_no_value(kind, rng, monkeypatch):
+    """Three passes over different points (as a prepare's targets, mesh points and cells) with one
+    `VolumeStore`: each source's shadow volumes are built once, and every value, and how each
+    point was settled, is the one a pass without the store gives."""
+    import nishita_jax.shadows as shadows
+
+    built = []
+    real = shadows.shadow_volumes
+    monkeypatch.setattr(shadows, "shadow_volumes", lambda *a, **k: built.append(k["reach"]) or real(*a, **k))
+    light = LIGHTS[kind]
+    solids = (box_polyhedron([1.2, 1.1, 0.0], [2.6, 1.8, 0.72]), box_polyhedron([0.2, 2.0, 0.0], [0.8, 2.9, 1.9]))
+    store = VolumeStore(solids, SCALE, SCALE)
+    passes = [_receivers(rng, k) for k in (30, 300, 80)]
+    with_store = [light.shadowed(p, n, light.illuminance(p, n), occluders=solids, owner=np.full(len(p), -1), length_scale=SCALE,
+                                 store=store) for p, n in passes]
+    once = len(built)
+    alone = [light.shadowed(p, n, light.illuminance(p, n), occluders=solids, owner=np.full(len(p), -1), length_scale=SCALE)
+             for p, n in passes]
+    if isinstance(light, (PointLight, IESPointLight)):
+        assert once == 0  # a point source has no volumes
+    else:
+        faces = len(light.polyhedron.faces) if isinstance(light, PolyhedronLight) else 1
+        assert 1 <= once <= faces and all(r == SCALE for r in built[:once])
+        assert len(built) - once >= 3  # without the store, every pass builds its own
+    for a, b in zip(with_store, alone):
+        for field in ("illuminance", "lit", "umbra", "exact"):
+            np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    # a longer reach than the store's, or other solids: built for that pass, not taken from the store
+    far = np.array([[30.0, 1.0, 1.0]]), np.array([[-1.0, 0.0, 0.0]])
+    before = len(built)
+    light.shadowed(*far, light.illuminance(*far), occluders=solids, owner=np.array([-1]), length_scale=SCALE, store=store)
+    light.shadowed(*passes[0], light.illuminance(*passes[0]), occluders=solids[:1], owner=np.full(30, -1), length_scale=SCALE,
+                   store=store)
+    assert isinstance(light, (PointLight, IESPointLight)) or len(built) > before
 
 
 @pytest.mark.parametrize("kind", LIGHTS)
@@ -281,7 +318,7 @@ class _Laser(Light):
     def illuminance(self, points, normals):
         return np.zeros(len(points))
 
-    def shadowed(self, points, normals, free, *, occluders, owner, length_scale):
+    def shadowed(self, points, normals, free, *, occluders, owner, length_scale, store=None):
         return Shadowed.unoccluded(free)
 
     def to_dict(self):
