@@ -489,7 +489,7 @@ def render(
     t_start = time.perf_counter()
     seconds = {"rays": 0.0, "direct": 0.0, "indirect": 0.0, "shading": 0.0}
     # the sources' shadow volumes once for the whole picture, not once per block of pixels
-    store = VolumeStore(tuple(s.polyhedron for s in scene.solids), scene.length_scale, scene.length_scale)
+    store = VolumeStore.spanning([s.polyhedron for s in scene.solids], scene.length_scale)
     direct = functools.partial(direct_illuminance, store=store) if direct_fn is None else direct_fn
     light = _Light(scene, mesh, indirect_at_points, indirect_unshadowed, direct,
                    mesh_lookup if lookup is None else lookup, face_reflectance(scene) if scene.surfaces else np.zeros(0),

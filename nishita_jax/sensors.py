@@ -113,7 +113,7 @@ def target_light(scene: Scene, *, read: bool) -> TargetLight:
     targets = scene_targets(scene, read=read)
     _, owner, _ = targets_on_faces(scene, None, targets)
     occluders = [s.polyhedron for s in scene.solids]
-    store = VolumeStore(tuple(occluders), scene.length_scale, scene.length_scale)
+    store = VolumeStore.spanning(occluders, scene.length_scale)
     direct = direct_illuminance(targets.points, targets.normals, scene.lights, occluders, owner=owner,
                                 length_scale=scene.length_scale, shadows=scene.solve.shadows, store=store)
     return TargetLight(targets, direct, time.perf_counter() - t0, store)

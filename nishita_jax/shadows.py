@@ -333,6 +333,12 @@ class VolumeStore:
     length_scale: float
     built: dict[tuple[bool, bytes], ShadowVolumes] = dataclasses.field(default_factory=dict)
 
+    @classmethod
+    def spanning(cls, occluders: Sequence[ConvexPolyhedron], length_scale: float) -> VolumeStore:
+        """The store of a scene whose surfaces and sources span `length_scale` (its diagonal, the
+        reach that holds every point inside them)."""
+        return cls(tuple(occluders), float(length_scale), float(length_scale))
+
     def volumes(self, vertices: Float[NDArray, "m 3"], occluders: Sequence[ConvexPolyhedron], *, reach: float,
                 planar: bool, length_scale: float) -> ShadowVolumes:
         """`shadow_volumes` of the source, from the store where it serves these solids and this reach."""

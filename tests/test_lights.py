@@ -160,7 +160,7 @@ def test_a_volume_store_builds_each_source_once_and_changes_no_value(kind, rng, 
     monkeypatch.setattr(shadows, "shadow_volumes", lambda *a, **k: built.append(k["reach"]) or real(*a, **k))
     light = LIGHTS[kind]
     solids = (box_polyhedron([1.2, 1.1, 0.0], [2.6, 1.8, 0.72]), box_polyhedron([0.2, 2.0, 0.0], [0.8, 2.9, 1.9]))
-    store = VolumeStore(solids, SCALE, SCALE)
+    store = VolumeStore.spanning(solids, SCALE)
     passes = [_receivers(rng, k) for k in (30, 300, 80)]
     with_store = [light.shadowed(p, n, light.illuminance(p, n), occluders=solids, owner=np.full(len(p), -1), length_scale=SCALE,
                                  store=store) for p, n in passes]
