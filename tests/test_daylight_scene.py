@@ -232,7 +232,10 @@ def test_the_radiance_export_carries_sky_sun_glazing_and_obstruction(tmp_path):
     own = np.asarray(result.prepared.arrays.direct_targets, np.float64)[-1, : len(scene.sensors)]
     assert own[1] > 10000.0 and own[2] == 0.0  # the desk top in the sun, the back wall not
     np.testing.assert_allclose(own, sun, rtol=1e-3, atol=1e-6)
-    total, se = _rtrace_runs(tmp_path, ["-ab", "10", "-aa", "0", "-ad", "1024", "-as", "0", "-lw", "1e-6", "-lr", "-12"], 3)
+    # one run at -ad 1024 scatters by about 3.5 % on the back wall (lit by interreflection alone), so
+    # that three runs' standard error was once 0.1 lux by chance and the test failed on noise;
+    # 4096 rays and five runs hold Radiance's mean to about 0.6 % at the cost of a second
+    total, se = _rtrace_runs(tmp_path, ["-ab", "10", "-aa", "0", "-ad", "4096", "-as", "0", "-lw", "1e-6", "-lr", "-12"], 5)
     assert np.all(np.abs(result.sensor_total - total) <= 0.03 * total + 4.0 * se), (result.sensor_total, total, se)
 
 
