@@ -46,7 +46,8 @@ from .geometry import ConvexPolyhedron, polygon_area, polygon_normal
 from .lights import Light
 from .penumbra import CutPolygons, EdgeTerms, visible_polygon_illuminance
 from .rules import LightTable, Rule
-from .shadows import Shadowed, VolumeStore, cone_planes, triage
+from .shadows import Shadowed, triage
+from .volumes import VolumeStore, cone_planes
 from .sky import SkyModel, SkyPiece, polynomial_edge_terms
 
 __all__ = [
@@ -264,7 +265,7 @@ def _outside_parts(window: Window, obstructions: Sequence[ConvexPolyhedron]) -> 
 
 
 def _part_cones(points: NDArray, parts: Sequence[ConvexPolyhedron | None], eps: float) -> list[tuple[NDArray, NDArray, NDArray]]:
-    """Per obstruction part, the half-spaces of its cone from each point (`shadows.cone_planes`)."""
+    """Per obstruction part, the half-spaces of its cone from each point (`volumes.cone_planes`)."""
     return [cone_planes(points, part, eps) for part in parts if part is not None]
 
 

@@ -54,7 +54,8 @@ from .geometry import ConvexPolyhedron, inside_polygon, polygon_area, polygon_no
 from .ies import MAX_CANDELA, Photometry, c0_across_aim, ies_candela_toward, load_ies
 from .ldt import Eulumdat, load_ldt
 from .penumbra import polygon_source_shadowed
-from .shadows import Shadowed, VolumeStore, linear_source_shadowed, point_source_shadowed
+from .shadows import Shadowed, linear_source_shadowed, point_source_shadowed
+from .volumes import VolumeStore
 
 __all__ = [
     "Light",

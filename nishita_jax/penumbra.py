@@ -66,7 +66,8 @@ from ._tolerance import TOL
 from ._types import Bool, Float, Int, NDArray
 from .direct import lambert_edge_terms
 from .geometry import ConvexPolyhedron, plane_basis, polygon_normal
-from .shadows import Shadowed, VolumeStore, cone_planes, dot_rows, triage
+from .shadows import Shadowed, dot_rows, triage
+from .volumes import VolumeStore, cone_planes
 
 __all__ = ["visible_polygon_illuminance", "polygon_source_shadowed", "CutPolygons"]
 

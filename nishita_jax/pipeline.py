@@ -38,7 +38,7 @@ from .formfactor import AbstractFormFactors, DenseFormFactors, mesh_operator
 from .geometry import ConvexPolyhedron
 from .hierarchy import hierarchical_links, hierarchical_operator
 from .lights import DirectResult, direct_illuminance
-from .shadows import VolumeStore
+from .volumes import VolumeStore
 from .mesh import Mesh, build_mesh
 from .model import Method, ModelArrays, illuminance_model, warm_started
 from .refine import REFINEMENT, Refinement, importance, node_count, node_variation, proximity, refined_plans

@@ -16,7 +16,7 @@ import numpy as np
 
 from ._types import Float, Int, NDArray
 
-__all__ = ["SMALL_POINTS", "SMALL_PLANES", "hull_planes", "chebyshev_ball", "halfspace_triangles"]
+__all__ = ["SMALL_POINTS", "SMALL_PLANES", "hull_planes", "facet_planes", "chebyshev_ball", "halfspace_triangles"]
 
 #: the incremental hull up to this many points ...
 SMALL_POINTS = 64
@@ -92,6 +92,73 @@ def hull_planes(points: Float[NDArray, "n 3"]) -> Float[NDArray, "F 4"] | None:
     key = np.round(planes / (1e3 * _EPS), 0)
     _, once = np.unique(key, axis=0, return_index=True)
     return planes[np.sort(once)]
+
+
+def facet_planes(points: Float[NDArray, "B n 3"], directions: Float[NDArray, "B K 3"]) -> list[Float[NDArray, "F 4"] | None]:
+    """For each of B point sets, the facet planes n.x + d = 0 of its convex hull whose normals lie
+    among its candidate `directions` (either sign), unit outward normals, each once; None where the
+    points are flat or collinear.
+
+    For hulls whose facet normals are known to lie among a few hundred candidates (shadow
+    volumes: their normals come from the occluder's and the source's edges and faces), products
+    of the points with the candidates, over many hulls at once, replace the incremental hull's
+    loop over points.  Each candidate's plane is pushed out to the farthest point, so every plane
+    returned supports the hull whatever the candidates; one is kept where it touches three points
+    not on one line, which makes it a facet.  A facet whose normal is missing from `directions`
+    is missing here: the planes then bound a set larger than the hull, never a smaller one."""
+    p = np.asarray(points, dtype=np.float64)
+    d = np.asarray(directions, dtype=np.float64)
+    out: list[Float[NDArray, "F 4"] | None] = []
+    # in blocks of hulls: the tests hold (hulls, points, candidates) at once
+    step = max(1, 2**21 // max(1, p.shape[1] * d.shape[1]))
+    for b0 in range(0, len(p), step):
+        out += _facet_block(p[b0:b0 + step], d[b0:b0 + step])
+    return out
+
+
+def _facet_block(p: Float[NDArray, "B n 3"], d: Float[NDArray, "B K 3"]) -> list[Float[NDArray, "F 4"] | None]:
+    B, n = p.shape[:2]
+    if n < 4:
+        return [None] * B
+    centre = p.mean(axis=1)
+    size = np.abs(p - centre[:, None, :]).max(axis=(1, 2))
+    solid = size > 0.0
+    x = (p - centre[:, None, :]) / np.where(solid, size, 1.0)[:, None, None]
+    solid &= np.linalg.svd(x, compute_uv=False)[:, -1] > _EPS * np.sqrt(n)  # flat: no volume
+    ln = np.sqrt(np.einsum("bkc,bkc->bk", d, d))
+    ok = (ln > _EPS * ln.max(axis=1, keepdims=True)) & solid[:, None]
+    d = d / np.where(ok, ln, 1.0)[..., None]
+    h = x @ np.swapaxes(d, 1, 2)  # (B, n, K); matmul: 20 times einsum's speed here
+    # both signs of each candidate: its plane on the side of the largest and of the smallest value
+    top, bottom = h.max(axis=1), h.min(axis=1)
+    up, down = h >= top[:, None, :] - _EPS, h <= bottom[:, None, :] + _EPS
+    bu, ku = np.nonzero(ok & (up.sum(axis=1) >= 3))
+    bd, kd = np.nonzero(ok & (down.sum(axis=1) >= 3))
+    bb = np.concatenate([bu, bd])
+    nrm = np.concatenate([d[bu, ku], -d[bd, kd]])
+    lift = np.concatenate([top[bu, ku], -bottom[bd, kd]])
+    t = np.concatenate([up[bu, :, ku], down[bd, :, kd]])  # (M, n): the points each plane touches
+    # one facet is found from several candidates: once (the first), before the costlier test below
+    key = np.round(np.concatenate([nrm, lift[:, None]], axis=1) / (1e3 * _EPS)).astype(np.int64)
+    order = np.lexsort((np.arange(len(bb)), key[:, 3], key[:, 2], key[:, 1], key[:, 0], bb))
+    repeat = np.zeros(len(order), bool)
+    repeat[1:] = (bb[order][1:] == bb[order][:-1]) & np.all(key[order][1:] == key[order][:-1], axis=1)
+    once = np.sort(order[~repeat])
+    bb, nrm, lift, t = bb[once], nrm[once], lift[once], t[once]
+    xb = x[bb]
+    # three touching points not on one line: from the first, the farthest, then off their line
+    a = xb[np.arange(len(bb)), np.argmax(t, axis=1)]
+    rel = xb - a[:, None, :]
+    far = np.argmax(np.where(t, np.einsum("mnc,mnc->mn", rel, rel), -1.0), axis=1)
+    ab = rel[np.arange(len(bb)), far]
+    span = np.linalg.norm(np.cross(rel, ab[:, None, :]), axis=2)  # |ab| times the distance to the line
+    facet = np.where(t, span, 0.0).max(axis=1) > _EPS * np.maximum(np.linalg.norm(ab, axis=1), _EPS)
+    bb, nrm, lift = bb[facet], nrm[facet], lift[facet]
+    order = np.argsort(bb, kind="stable")
+    bb, nrm, lift = bb[order], nrm[order], lift[order]
+    offset = -lift * size[bb] - np.einsum("mc,mc->m", nrm, centre[bb])
+    planes = np.split(np.concatenate([nrm, offset[:, None]], axis=1), np.cumsum(np.bincount(bb, minlength=B))[:-1])
+    return [q if solid[i] and len(q) >= 4 else None for i, q in enumerate(planes)]
 
 
 def chebyshev_ball(planes: Float[NDArray, "F 4"]) -> tuple[Float[NDArray, " 3"], float]:

@@ -48,7 +48,7 @@ from .geometry import inside_polygon, polygon_normal
 from . import mesh as mesh_lookup
 from . import pictures
 from .lights import DirectResult, Light, direct_illuminance
-from .shadows import VolumeStore
+from .volumes import VolumeStore
 from .mesh import Mesh
 from .rays import DEFAULT_CHUNK, Hit, camera_rays, cast_rays
 from .scene import Camera, Scene

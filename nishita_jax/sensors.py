@@ -35,7 +35,7 @@ from ._tolerance import TOL
 from ._types import Bool, Float, Int, NDArray
 from .gather import mesh_gather_matrix, visible_fraction
 from .lights import DirectResult, direct_illuminance
-from .shadows import VolumeStore
+from .volumes import VolumeStore
 from .linear import LINEAR_REACH, linear_near_field
 from .geometry import inside_polygon, points_inside
 from .mesh import Mesh, interpolation_cells, interpolation_weights, mesh_face_of

@@ -182,7 +182,7 @@ def test_compilation_cache_goes_where_the_variable_says(tmp_path, monkeypatch):
 
 
 def test_hull_planes_of_a_penumbra_volume_with_coplanar_points():
-    # a desk under a quad source, stretched from each source corner as `shadows.shadow_volumes`
+    # a desk under a quad source, stretched from each source corner as `volumes.shadow_volumes`
     # does: the tips of parallel edges are coplanar in fours and eights
     from nishita_jax.geometry import box_polyhedron
 

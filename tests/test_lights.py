@@ -36,7 +36,8 @@ from nishita_jax.lights import (
 )
 from nishita_jax.scene import Scene
 from nishita_jax.scenefile import scene_from_dict, scene_to_dict
-from nishita_jax.shadows import Shadowed, VolumeStore
+from nishita_jax.shadows import Shadowed
+from nishita_jax.volumes import VolumeStore
 
 EXAMPLES = os.path.join(os.path.dirname(nishita_jax.__file__), "examples")
 PHOTOMETRY = load_ies(os.path.join(EXAMPLES, "downlight.ies"))
@@ -154,10 +155,12 @@ def test_a_volume_store_builds_each_source_once_and_changes_no_value(kind, rng, 
     `VolumeStore`: each source's shadow volumes are built once, and every value, and how each
     point was settled, is the one a pass without the store gives."""
     import nishita_jax.shadows as shadows
+    import nishita_jax.volumes as volumes
 
     built = []
-    real = shadows.shadow_volumes
-    monkeypatch.setattr(shadows, "shadow_volumes", lambda *a, **k: built.append(k["reach"]) or real(*a, **k))
+    real = volumes.shadow_volumes
+    for module in (shadows, volumes):  # a pass without a store builds in shadows, a store in volumes
+        monkeypatch.setattr(module, "shadow_volumes", lambda *a, **k: built.append(k["reach"]) or real(*a, **k))
     light = LIGHTS[kind]
     solids = (box_polyhedron([1.2, 1.1, 0.0], [2.6, 1.8, 0.72]), box_polyhedron([0.2, 2.0, 0.0], [0.8, 2.9, 1.9]))
     store = VolumeStore.spanning(solids, SCALE)

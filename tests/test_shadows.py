@@ -35,7 +35,7 @@ from nishita_jax._tolerance import TOL
 from nishita_jax.geometry import box_polyhedron, hull_polyhedron
 from nishita_jax.scene import AreaLight, IESPointLight, LinearLight, PointLight, PolyhedronLight
 from nishita_jax.lights import DirectResult, direct_illuminance
-from nishita_jax.shadows import classify_points, shadow_volumes
+from nishita_jax.volumes import classify_points, shadow_volumes
 
 REL = 1e-6
 SCALE = 10.0
@@ -660,6 +660,72 @@ def test_shadow_volumes_classify_correctly(rng):
     # a point whose own solid it is never classifies against that solid
     umbra_own, near_own = classify_points(pts, vol, np.zeros(len(pts), dtype=np.int64), TOL.ray_offset * SCALE)
     assert not near_own[:, 0].any()
+
+
+def _qhull_planes(points):
+    """Facet planes of the points' hull by qhull, its coplanar triangles merged."""
+    eq = ConvexHull(points).equations
+    return eq[np.unique(np.round(eq, 7), axis=0, return_index=True)[1]]
+
+
+def _same_planes(a, b, tol=1e-8):
+    d = np.abs(a[:, None, :] - b[None, :, :]).max(axis=2)
+    return d.min(axis=1).max() < tol and d.min(axis=0).max() < tol
+
+
+@pytest.mark.parametrize("planar", [True, False])
+def test_penumbra_volumes_are_the_hulls_qhull_finds(rng, planar):
+    """The penumbra volume's planes from candidate normals (`polytopes.facet_planes` of
+    `volumes._penumbra_directions`) are the facets qhull finds for the occluder and its copies
+    stretched from each source vertex: boxes (coplanar tips in fours and eights under a square
+    lamp), random hulls, solids across the lamp's plane (clipped), a tilted lamp, stretches 2-1000."""
+    from nishita_jax.geometry import polygon_normal
+    from nishita_jax.polytopes import facet_planes
+    from nishita_jax.volumes import _penumbra_directions, _Stack
+
+    solids = [box_polyhedron(*DESK), box_polyhedron([1.4, 1.0, 2.5], [1.9, 1.5, 3.2])]
+    solids += [hull_polyhedron(rng.normal(size=(int(rng.integers(5, 12)), 3)) * rng.uniform(0.1, 0.6, 3) + [2.0, 1.5, 1.0])
+               for _ in range(12)]
+    tilt = Rotation.from_rotvec([0.3, -0.2, 0.1]).as_matrix()
+    checked = 0
+    for lamp in (LAMP, (LAMP - LAMP.mean(axis=0)) @ tilt.T + LAMP.mean(axis=0)):
+        q = lamp if planar else lamp[[0, 2]]
+        ns = polygon_normal(lamp)
+        parts = [s.clipped(np.r_[-ns, ns @ lamp.mean(axis=0)]) if planar else s for s in solids]
+        for st in _Stack.of(parts):
+            stretch = np.geomspace(2.0, 1e3, len(st.index))[:, None, None, None]
+            tips = q[None, :, None, :] + stretch * (st.vertices[:, None] - q[None, :, None, :])
+            hulls = np.concatenate([st.vertices, tips.reshape(len(st.index), -1, 3)], axis=1)
+            for hull, planes in zip(hulls, facet_planes(hulls, _penumbra_directions(q, st, planar))):
+                centre, size = hull.mean(axis=0), np.abs(hull - hull.mean(axis=0)).max()
+                mine = np.c_[planes[:, :3], (planes[:, 3] + planes[:, :3] @ centre) / size]
+                assert _same_planes(mine, _qhull_planes((hull - centre) / size))
+                checked += 1
+    assert checked >= 26
+
+
+def test_many_volumes_classify_as_each_alone(rng):
+    """classify_points over 60 solids in products over all volumes: each point near (inside the
+    penumbra planes, within the margin) and in umbra exactly where a test of each volume's own
+    planes, one at a time, puts it; a point never near its own solid."""
+    lo = np.c_[rng.uniform(0.0, 3.6, 60), rng.uniform(0.0, 2.6, 60), rng.uniform(0.0, 2.2, 60)]
+    solids = [box_polyhedron(a, a + rng.uniform(0.05, 0.4, 3)) for a in lo]
+    pts = np.c_[rng.uniform(0.0, 4.0, 3000), rng.uniform(0.0, 3.0, 3000), rng.uniform(0.0, 2.8, 3000)]
+    owner = rng.integers(-1, 60, 3000)
+    margin = TOL.ray_offset * SCALE
+    vol = shadow_volumes(LAMP, solids, reach=10.0, length_scale=SCALE)
+    umbra, near = classify_points(pts, vol, owner, margin)
+    want_near = np.zeros_like(near)
+    want_umbra = np.zeros_like(umbra)
+    for k, part in enumerate(vol.occluders):
+        if part is None:
+            continue
+        inside = np.all(pts @ vol.penumbra[k][:, :3].T + vol.penumbra[k][:, 3] <= margin, axis=1) & (owner != k)
+        want_near[:, k] = inside
+        want_umbra |= inside & np.all(pts @ vol.umbra[k][:, :3].T + vol.umbra[k][:, 3] < -margin, axis=1)
+    assert near.sum() > 100 and umbra.sum() > 20
+    np.testing.assert_array_equal(near, want_near)
+    np.testing.assert_array_equal(umbra, want_umbra)
 
 
 def test_occluder_touching_the_source(rng):

@@ -46,7 +46,7 @@ from ..scenefile import scene_from_dict
 from ..nearfield import mesh_positions, near_field
 from .. import penumbra
 from ..penumbra import visible_polygon_illuminance
-from ..shadows import classify_points, shadow_volumes
+from ..volumes import classify_points, shadow_volumes
 from ..solve import LinearSolve, Series, solve_interreflection
 from ..stats import stage_summary
 from ..visibility import HAVE_EMBREE, Occluders, PackedVisibility, segments_visible, visibility_matrix
