@@ -117,7 +117,8 @@ def cone_planes(
     constraint: the cone is all of space.  Normals are unit and point out of
     the cone; a point x is inside where normal . x + offset <= 0.
     """
-    normals, offsets, valid, _ = _stack_cones(apex, _Stack.of([poly])[0], eps)
+    one = _Stack(np.zeros(1, np.int64), poly.vertices[None], poly.edges[None], poly.edge_faces[None], poly.planes[None])
+    normals, offsets, valid, _ = _stack_cones(apex, one, eps)
     return normals[0], offsets[0], valid[0]
 
 
@@ -289,11 +290,12 @@ def classify_points(
     live = np.array([k for k, part in enumerate(volumes.occluders) if part is not None], dtype=np.int64)
     if not len(live) or not n:
         return umbra, near
-    # every volume against every point, in products over all volumes: a floor's 532 volumes cost a
-    # Python step per volume and plane when tested one at a time (0.27 s a source)
+    # every volume against every point, in products over all volumes and over blocks of nearby
+    # points: a floor's 532 volumes cost a Python step per volume and plane when tested one at a
+    # time (0.27 s a source), and a product over every (volume, point) grows as their product
     pen = _by_selectivity(_padded([volumes.penumbra[k] for k in live]), xyz, margin)
-    l, i = _first_planes(xyz, pen[:, :_FIRST_PLANES], live, owner, margin)
-    go = _pairs_inside(xyz, l, i, pen[:, _FIRST_PLANES:], margin, strict=False)
+    l, i = _candidates(xyz, pen[:, :_FIRST_PLANES], live, owner, margin)
+    go = _pairs_inside(xyz, l, i, pen, margin, strict=False)
     l, i = l[go], i[go]
     near[i, live[l]] = True
     umb = _padded([volumes.umbra[k] for k in live])
@@ -301,9 +303,11 @@ def classify_points(
     return umbra, near
 
 
-#: each volume's planes tested on every point in one product (the rest only on the pairs that
-#: pass them: 7 % on the floor), the elements of one block, the points that order the planes
-_FIRST_PLANES = 3
+#: each volume's planes tested on the boxes of blocks of `_GROUP` points neighbouring in Morton
+#: order (a box outside one of them holds no point of the volume), the elements of one product,
+#: and the points that order the planes
+_FIRST_PLANES = 8
+_GROUP = 32
 _BLOCK = 1 << 22
 _SAMPLE = 256
 
@@ -330,21 +334,48 @@ def _by_selectivity(pad: Float[NDArray, "L P 4"], xyz: Float[NDArray, "3 N"], bo
     return np.take_along_axis(pad, np.argsort(kept, axis=1, kind="stable")[..., None], axis=1)
 
 
-def _first_planes(xyz: Float[NDArray, "3 N"], first: Float[NDArray, "L F 4"], live: Int[NDArray, " L"], owner: Int[NDArray, " N"],
-                  bound: float) -> tuple[Int[NDArray, " M"], Int[NDArray, " M"]]:
-    """(volume, point) where the point, not the volume's own, lies inside the volume's planes `first`."""
+def _spread(v: NDArray) -> NDArray:
+    """The low 21 bits of each value, two zero bits after each (Morton's interleave)."""
+    v = v & np.uint64(0x1FFFFF)
+    for shift, mask in ((32, 0x1F00000000FFFF), (16, 0x1F0000FF0000FF), (8, 0x100F00F00F00F00F), (4, 0x10C30C30C30C30C3),
+                        (2, 0x1249249249249249)):
+        v = (v | (v << np.uint64(shift))) & np.uint64(mask)
+    return v
+
+
+def _candidates(xyz: Float[NDArray, "3 N"], first: Float[NDArray, "L F 4"], live: Int[NDArray, " L"], owner: Int[NDArray, " N"],
+                bound: float) -> tuple[Int[NDArray, " M"], Int[NDArray, " M"]]:
+    """(volume, point) pairs, the point not the volume's own, holding every pair where the point lies
+    inside the volume's planes `first`: those of the blocks of points whose boxes reach inside them."""
+    N = xyz.shape[1]
+    lo0 = xyz.min(axis=1)
+    span = float((xyz.max(axis=1) - lo0).max())
+    q = ((xyz - lo0[:, None]) * ((2**21 - 1) / span if span > 1e-300 else 0.0)).astype(np.uint64)
+    order = np.argsort(_spread(q[0]) | (_spread(q[1]) << np.uint64(1)) | (_spread(q[2]) << np.uint64(2)), kind="stable")
+    starts = np.arange(0, N, _GROUP)
+    pts = xyz[:, order]
+    lo, hi = np.minimum.reduceat(pts, starts, axis=1), np.maximum.reduceat(pts, starts, axis=1)  # (3, B)
+    # the box's least value of each plane, a little below (rounding: never above any point's)
+    slack = 1e-12 * float(np.abs(xyz).max()) * 8
     rows: list[NDArray] = []
     cols: list[NDArray] = []
     step = max(1, _BLOCK // len(first))
-    for i0 in range(0, xyz.shape[1], step):
-        x, y, z = (xyz[c, i0:i0 + step][None] for c in range(3))
-        ok = owner[i0:i0 + step][None] != live[:, None]
+    for b0 in range(0, len(starts), step):
+        blo, bhi = lo[:, b0:b0 + step], hi[:, b0:b0 + step]
+        ok = np.ones((len(first), blo.shape[1]), bool)
         for f in range(first.shape[1]):
-            ok &= _inside(x, y, z, first[:, None, f], bound, False)
-        l, i = np.nonzero(ok)
+            n = first[:, f]
+            least = sum(n[:, c, None] * np.where(n[:, c, None] > 0.0, blo[c][None], bhi[c][None]) for c in range(3))
+            ok &= least - slack <= bound - n[:, 3, None]
+        l, b = np.nonzero(ok)
         rows.append(l)
-        cols.append(i + i0)
-    return np.concatenate(rows), np.concatenate(cols)
+        cols.append(b + b0)
+    l, b = np.concatenate(rows), np.concatenate(cols)
+    count = np.minimum(_GROUP, N - starts[b])
+    l = np.repeat(l, count)
+    i = order[np.repeat(starts[b], count) + np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)]
+    own = owner[i] != live[l]
+    return l[own], i[own]
 
 
 def _pairs_inside(xyz: Float[NDArray, "3 N"], l: Int[NDArray, " M"], i: Int[NDArray, " M"], pad: Float[NDArray, "L P 4"], bound: float,
