@@ -71,10 +71,16 @@ def linear_reconstruction(mesh: Mesh, which: Int[NDArray, " m"]) -> tuple[Int[ND
     return nb, m_
 
 
+#: (receiver, triangle) rows of `_entries` taken at once: each holds about 1 KB of temporaries
+#: (the factor's clipping, the weights), so that a block stays near 0.3 GB however many pairs
+_ROWS = 1 << 18
+
+
 def _entries(receivers: Float[NDArray, "S 3"], normals: Float[NDArray, "S 3"], si: Int[NDArray, " m"], pj: Int[NDArray, " m"],
              mesh: Mesh, occluders: Occluders | None, length_scale: float, level: int
              ) -> tuple[Int[NDArray, " k"], Int[NDArray, " k"], Float[NDArray, " k"]]:
-    """(row, column, weight) entries, repeats to be added, of receiver si[p] from cell pj[p] with a linear E."""
+    """(row, column, weight) entries, repeats to be added, of receiver si[p] from cell pj[p] with a linear E
+    (int32 indices: they are most of a near field's memory)."""
     pos = mesh_positions(mesh)
     cells = np.unique(pj)
     nb, m_ = linear_reconstruction(mesh, cells)
@@ -83,34 +89,43 @@ def _entries(receivers: Float[NDArray, "S 3"], normals: Float[NDArray, "S 3"], s
     tri, owner, _ = cell_triangles(mesh, np.isin(np.arange(mesh.n), cells), level)
     start = np.searchsorted(owner, np.arange(mesh.n))
     count = np.searchsorted(owner, np.arange(mesh.n), side="right") - start
-    reps = count[pj]
-    pair = np.repeat(np.arange(len(si)), reps)
-    offset = np.arange(len(pair)) - np.repeat(np.cumsum(reps) - reps, reps)
-    q = start[pj][pair] + offset
-    s_of, j_of = si[pair], pj[pair]
-    f = point_polygon_factor(receivers[s_of], normals[s_of], tri[q], np.full(len(q), 3), length_scale=length_scale)
     centres = tri.mean(axis=1)
-    centre = centres[q]
-    if occluders is not None and not occluders.empty:
-        live = np.flatnonzero(f > 0.0)
-        # each receiver and triangle centre classified once as a segment end (`pairs_visible`)
-        ends = np.concatenate([receivers, centres])
-        seen = pairs_visible(occluders, ends, s_of[live], len(receivers) + q[live], length_scale=length_scale,
-                             ends=point_ends(occluders, ends, length_scale=length_scale))
-        f[live[~seen]] = 0.0
-    r = row_of[j_of]
     grids = mesh.faces
-    eu = np.array([g.eu for g in grids])[mesh.face[j_of]]
-    ev = np.array([g.ev for g in grids])[mesh.face[j_of]]
-    d = centre - pos[j_of]
-    off2 = np.stack([np.einsum("qc,qc->q", d, eu), np.einsum("qc,qc->q", d, ev)], axis=1)
-    coef = np.einsum("qa,qak->qk", off2, m_[r])  # weights on E[nb] - E[j]
-    has = nb[r] >= 0
-    coef = np.where(has, coef, 0.0)
-    rows = np.concatenate([s_of, np.repeat(s_of[:, None], 4, axis=1)[has]])
-    cols = np.concatenate([j_of, nb[r][has]])
-    weights = np.concatenate([f * (1.0 - coef.sum(axis=1)), (f[:, None] * coef)[has]])
-    return rows, cols, weights
+    eu_of, ev_of = np.array([g.eu for g in grids]), np.array([g.ev for g in grids])
+    ends = point_ends(occluders, np.concatenate([receivers, centres]), length_scale=length_scale) if occluders is not None and not occluders.empty else None
+    # pairs in blocks of about _ROWS (pair, triangle) rows: the hull room's 11 million near pairs
+    # at once held 4 KB a pair (+4.4 GB a million)
+    total = np.cumsum(count[pj])
+    cuts = np.searchsorted(total, np.arange(_ROWS, total[-1] if len(total) else 0, _ROWS), side="right")
+    own: list[tuple[NDArray, NDArray, NDArray]] = []
+    side: list[tuple[NDArray, NDArray, NDArray]] = []
+    for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(si)]):
+        if b <= a:
+            continue
+        ps, pc = si[a:b], pj[a:b]
+        reps = count[pc]
+        pair = np.repeat(np.arange(len(ps)), reps)
+        q = start[pc][pair] + np.arange(len(pair)) - np.repeat(np.cumsum(reps) - reps, reps)
+        s_of, j_of = ps[pair], pc[pair]
+        f = point_polygon_factor(receivers[s_of], normals[s_of], tri[q], np.full(len(q), 3), length_scale=length_scale)
+        if ends is not None:
+            live = np.flatnonzero(f > 0.0)
+            # each receiver and triangle centre classified once as a segment end (`pairs_visible`)
+            seen = pairs_visible(occluders, np.concatenate([receivers, centres]), s_of[live], len(receivers) + q[live],
+                                 length_scale=length_scale, ends=ends)
+            f[live[~seen]] = 0.0
+        r = row_of[j_of]
+        d = centres[q] - pos[j_of]
+        off2 = np.stack([np.einsum("qc,qc->q", d, eu_of[mesh.face[j_of]]), np.einsum("qc,qc->q", d, ev_of[mesh.face[j_of]])], axis=1)
+        coef = np.einsum("qa,qak->qk", off2, m_[r])  # weights on E[nb] - E[j]
+        has = nb[r] >= 0
+        coef = np.where(has, coef, 0.0)
+        own.append((s_of.astype(np.int32), j_of.astype(np.int32), f * (1.0 - coef.sum(axis=1))))
+        side.append((np.repeat(s_of[:, None], 4, axis=1)[has].astype(np.int32), nb[r][has].astype(np.int32), (f[:, None] * coef)[has]))
+    # each cell's own entries first, then those on its neighbours, whatever the blocks: repeats of
+    # one (row, column) are then added in one order
+    parts = own + side
+    return tuple(np.concatenate([p[k] for p in parts]) if parts else np.zeros(0, (np.int32, np.int32, np.float64)[k]) for k in range(3))
 
 
 def linear_near_field(g: Float[NDArray, "S n"], targets: Float[NDArray, "S 3"], target_normals: Float[NDArray, "S 3"],
@@ -157,10 +172,9 @@ def linear_operator_near(mesh: Mesh, near: NearField, *, length_scale: float, re
     kernel = near.exact - near.correction
     correction = near.correction.copy()
     correction[close] = -kernel[close]  # the pair's own exact part comes back through the entries
-    out_rows = np.concatenate([near.rows, rows.astype(np.int32)])
-    out_cols = np.concatenate([near.cols, cols.astype(np.int32)])
-    out_corr = np.concatenate([correction, weights])
-    exact = np.concatenate([near.exact, np.zeros(len(rows))])
-    order = np.lexsort((out_cols, out_rows))
-    return NearField(rows=out_rows[order], cols=out_cols[order], correction=out_corr[order], exact=exact[order],
-                     r2_min=near.r2_min, c=near.c, seconds=near.seconds)
+    out_rows = np.concatenate([near.rows, rows])
+    out_cols = np.concatenate([near.cols, cols])
+    # by (row, column), ties in order, as np.lexsort would: one int64 key sorts in less memory
+    order = np.argsort(out_rows.astype(np.int64) * mesh.n + out_cols, kind="stable")
+    return NearField(rows=out_rows[order], cols=out_cols[order], correction=np.concatenate([correction, weights])[order],
+                     exact=np.concatenate([near.exact, np.zeros(len(rows))])[order], r2_min=near.r2_min, c=near.c, seconds=near.seconds)

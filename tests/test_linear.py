@@ -115,3 +115,32 @@ material = "wall"
     bin_err = abs(float(binary[0, wall].sum()) - truth) / truth
     assert frac_err < 0.01
     assert frac_err < bin_err
+
+
+def test_linear_entries_in_small_blocks_are_the_whole_calls(mesh, monkeypatch):
+    """The operator's near field and a gather of sensors near a wall built with `_entries` in blocks
+    of a few (pair, triangle) rows, with a desk's shadows: the same entries, in the same order, as in
+    one block (the blocks only bound the temporaries)."""
+    import nishita_jax.linear as linear
+    from nishita_jax.geometry import box_polyhedron
+    from nishita_jax.nearfield import length_scale_of, mesh_cells, near_field
+    from nishita_jax.shadowbits import PackedVisibility
+
+    pos = mesh_positions(mesh)
+    poly, count, owner = mesh_cells(mesh)
+    nf = near_field(pos, mesh.normals, mesh.area, poly, count, mesh.cell_size, PackedVisibility.all_ones(mesh.n), cell_owner=owner)
+    scale = length_scale_of(pos, poly)
+    targets = np.array([[2.9, 1.0, 1.2], [2.95, 0.1, 0.1], [0.05, 1.9, 2.4]])
+    normals = np.array([[-1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+    occ = Occluders([box_polyhedron([2.0, 0.5, 0.0], [2.8, 1.5, 0.75])])
+    g = np.zeros((3, mesh.n))
+    candidate = np.ones((3, mesh.n), bool)
+    whole = linear.linear_operator_near(mesh, nf, length_scale=scale)
+    gathered = linear_near_field(g, targets, normals, mesh, candidate, occ, length_scale=scale)
+    monkeypatch.setattr(linear, "_ROWS", 7)
+    blocks = linear.linear_operator_near(mesh, nf, length_scale=scale)
+    assert whole.pairs > nf.pairs > 100
+    for field in ("rows", "cols", "correction", "exact"):
+        np.testing.assert_array_equal(getattr(blocks, field), getattr(whole, field))
+    np.testing.assert_array_equal(linear_near_field(g, targets, normals, mesh, candidate, occ, length_scale=scale), gathered)
+    assert np.count_nonzero(gathered) > 50
