@@ -73,11 +73,16 @@ _RAY_BYTES = 2 * 3 * 8 + 2 * 8 * 8
 #: the rays shaded at once (`rays.DEFAULT_CHUNK`), each with its hit record
 _RAY_CHUNK_BYTES = 256 * 2**20
 #: per near pair (mesh points closer than `nearfield.NEAR_FIELD_CELLS` cells,
-#: whose factor is exact): the padded polygons and the clipping's temporaries.
-#: Measured: a room of 996 small faces, 3 984 points, 2.9 million near pairs,
-#: peaked at 6.5 GB and spent 60 s in the near field
-_NEAR_PAIR_BYTES = 2048
-_NEAR_PAIRS_PER_S = 5e4
+#: whose factor is exact): the pairs' factors and the linear radiosity's entries
+#: on the neighbours (about 3.5 a pair, `linear.linear_operator_near`), and the
+#: temporaries of building them.  Measured (2026-12-25): the hostile list's hull
+#: room (15 984 points, 1.1e7 near pairs counted, 4.2e7 entries) peaked at
+#: 3.9 GB, about 330 bytes a pair, where all its close pairs' linear entries
+#: at once had peaked at 11.8 GB; the 2,000 m^2 floor at 1 m (5.7e6 counted)
+#: at about 2.4 GB with its hierarchical links.  Near field and linear entries
+#: 60 s in the hull room, 9 s on the floor
+_NEAR_PAIR_BYTES = 512
+_NEAR_PAIRS_PER_S = 2e5
 #: the interpreter, JAX and the scene itself
 _BASE_BYTES = 400 * 2**20
 
