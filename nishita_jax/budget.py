@@ -14,8 +14,9 @@ The constants are measured upper bounds of this package's own arrays (bytes
 per pair, per ray, ...), not a model of the machine: an estimate is within a
 factor of about 3 of the peak, and on the safe side (measured: the empty
 room and the computer room, 4 508 and 4 185 points, peak at 512 and 476 MiB
-resident against estimates of 1.4 and 1.5 GiB; a room of 996 small faces
-peaked at 6.5 GB against 6.6 GB).
+resident against estimates of 1.4 and 1.5 GiB; the hostile list's hull room,
+15 984 points and 1.1e7 near pairs, at 3.7 GB tiled against 5.9 GiB; the
+2,000 m^2 floor at 1 m with hierarchical links at 2.7 GB against 5.2 GiB).
 
 `Progress` prints one line on stderr for a stage that runs longer than a
 couple of seconds, with its rate and the time left; the command line turns
