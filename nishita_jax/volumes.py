@@ -23,10 +23,9 @@ polygon) and all points are classified against them by vectorised plane tests
 of the source's plane: only that part can come between the source and a lit
 point.
 
-Building the volumes and classifying the points take the solids of one shape together
-(`_Stack`) and every volume against every point in products over all volumes: a floor of
-532 solids cost a Python loop over solids, planes and points 2.6 s per source, most of its
-direct light.
+The volumes are built for the solids of one shape at once (`_Stack`), and blocks of nearby
+points are tested against all volumes at once: a loop over the 2,000 m^2 floor's 532 solids,
+their planes and its points took 2.6 s a source, most of the floor's direct light.
 
 Tolerances, all relative to the length scale (`_tolerance.TOL`): a point
 within a ray offset of a volume's boundary is sent to the exact path (the
@@ -230,8 +229,7 @@ def shadow_volumes(
     reach:    the largest distance from a source vertex to a point that will
               be classified; the penumbra volumes are exact within it.
 
-    Solids of one shape are taken together (`_Stack`): a floor's 532 solids cost a loop over
-    each solid's arrays 2.6 s per source, most of its direct light.
+    Solids of one shape are taken together (`_Stack`, the module docstring).
     """
     q = np.asarray(vertices, dtype=np.float64)
     eps = TOL.apex_on_face * length_scale
@@ -263,8 +261,11 @@ def shadow_volumes(
         tips = q[None, :, None, :] + t * (sub.vertices[:, None, :, :] - q[None, :, None, :])
         hulls = np.concatenate([sub.vertices, tips.reshape(len(go), -1, 3)], axis=1)
         # the candidates' planes, products over the stack, instead of an incremental hull over the
-        # points of each solid (3.5 ms a solid)
-        for k, hull, planes in zip(sub.index, hulls, facet_planes(hulls, _penumbra_directions(q, sub, planar))):
+        # points of each solid (3.5 ms a solid); qhull for large solids, whose candidates (their
+        # edges times the source's) would outnumber its work
+        found = (facet_planes(hulls, _penumbra_directions(q, sub, planar)) if hulls.shape[1] <= SMALL_POINTS
+                 else [None] * len(hulls))
+        for k, hull, planes in zip(sub.index, hulls, found):
             planes = _hull_planes(hull) if planes is None else planes
             penumbrae[k] = np.zeros((0, 4)) if planes is None else planes
     return ShadowVolumes(tuple(parts), tuple(umbrae), tuple(penumbrae))
@@ -408,8 +409,9 @@ class VolumeStore:
     """Each source's shadow volumes against one scene's solids, built once for every direct-light
     pass of a prepare (the targets, the mesh points, the cells where the light varies).
 
-    Building them is most of the direct light where solids are many (the 2,000 m^2 floor: about
-    1.5 s per source against 532 solids, in each of the three passes).  They are built with
+    Building them is a large part of the direct light where solids are many (the 2,000 m^2
+    floor: about 0.25 s per source against 532 solids, and 1.5 s before the solids of one shape
+    were taken together, in each of the three passes).  They are built with
     `reach` (every point of the scene lies within it of every source vertex), so one build serves
     every pass (a scene's `length_scale`, the diagonal of its surfaces and sources, holds every
     point inside them); a pass with other solids, another length scale or a longer reach builds
