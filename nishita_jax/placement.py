@@ -68,6 +68,9 @@ def check_lights(room: ConvexPolyhedron | None, solids: Sequence[tuple[str, Conv
     lights: each light's corners (`Light.corners`): the source is their convex hull.
     """
     tol = TOL.on_face * length_scale
+    # the solids' boxes once, each light's against all of them at once: a floor of 112 lights and
+    # 532 solids spent 1.3 s in a loop over the pairs, each time a scene was made
+    boxes = np.array([poly.bounds for _, poly in solids]).reshape(-1, 2, 3)
     for k, corners in enumerate(lights):
         corners = np.asarray(corners, dtype=np.float64).reshape(-1, 3)
         if room is not None:
@@ -77,10 +80,10 @@ def check_lights(room: ConvexPolyhedron | None, solids: Sequence[tuple[str, Conv
                 raise SceneError(f"light[{k}]: lies outside the room ({out[worst]:.3g} m beyond its face {worst[1]} at "
                                  f"{np.round(corners[worst[0]], 6).tolist()}); its light would come through the wall")
         lo, hi = corners.min(axis=0), corners.max(axis=0)
-        for name, poly in solids:
-            slo, shi = poly.bounds
-            if np.any(lo >= shi - tol) or np.any(hi <= slo + tol):
-                continue  # the boxes do not overlap: no linear program
+        # where the boxes do not overlap, no linear program
+        overlap = ~(np.any(lo >= boxes[:, 1] - tol, axis=1) | np.any(hi <= boxes[:, 0] + tol, axis=1))
+        for s in np.flatnonzero(overlap):
+            name, poly = solids[s]
             depth = _depth_inside(corners, poly.planes)
             if depth > tol:
                 raise SceneError(f"light[{k}]: lies inside solid '{name}' (up to {depth:.3g} m deep); the solid would hide it")
