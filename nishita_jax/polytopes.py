@@ -145,14 +145,16 @@ def _facet_block(p: Float[NDArray, "B n 3"], d: Float[NDArray, "B K 3"]) -> list
     repeat[1:] = (bb[order][1:] == bb[order][:-1]) & np.all(key[order][1:] == key[order][:-1], axis=1)
     once = np.sort(order[~repeat])
     bb, nrm, lift, t = bb[once], nrm[once], lift[once], t[once]
-    xb = x[bb]
     # three touching points not on one line: from the first, the farthest, then off their line
-    a = xb[np.arange(len(bb)), np.argmax(t, axis=1)]
-    rel = xb - a[:, None, :]
-    far = np.argmax(np.where(t, np.einsum("mnc,mnc->mn", rel, rel), -1.0), axis=1)
-    ab = rel[np.arange(len(bb)), far]
-    span = np.linalg.norm(np.cross(rel, ab[:, None, :]), axis=2)  # |ab| times the distance to the line
-    facet = np.where(t, span, 0.0).max(axis=1) > _EPS * np.maximum(np.linalg.norm(ab, axis=1), _EPS)
+    # (coordinate by coordinate: np.cross and a gathered (M, n, 3) array cost three times as much)
+    first, m = np.argmax(t, axis=1), np.arange(len(bb))
+    rel = [x[bb, :, c] - x[bb, first, c][:, None] for c in range(3)]  # (M, n) each
+    far = np.argmax(np.where(t, rel[0] * rel[0] + rel[1] * rel[1] + rel[2] * rel[2], -1.0), axis=1)
+    ab = [r[m, far][:, None] for r in rel]
+    span2 = ((rel[1] * ab[2] - rel[2] * ab[1]) ** 2 + (rel[2] * ab[0] - rel[0] * ab[2]) ** 2
+             + (rel[0] * ab[1] - rel[1] * ab[0]) ** 2)  # (|ab| times the distance to the line)^2
+    ab2 = (ab[0] ** 2 + ab[1] ** 2 + ab[2] ** 2)[:, 0]
+    facet = np.where(t, span2, 0.0).max(axis=1) > _EPS**2 * np.maximum(ab2, _EPS**2)
     bb, nrm, lift = bb[facet], nrm[facet], lift[facet]
     order = np.argsort(bb, kind="stable")
     bb, nrm, lift = bb[order], nrm[order], lift[order]
