@@ -66,8 +66,9 @@ __all__ = [
 #: the views `render` composes, and that `pictures.write_image` writes as 8-bit.
 VIEWS = ("luminance", "illuminance", "panels")
 
-#: ray chunks shaded together (the direct light's per-call work, its shadow volumes, paid
-#: once per 4 chunks: 262 144 samples, about 0.2 GB of work arrays in the exact path)
+#: ray chunks shaded together (the direct light's per-call work, paid once per 4 chunks:
+#: 262 144 samples, about 0.2 GB of work arrays in the exact path; the shadow volumes are
+#: built once per picture, in its `VolumeStore`)
 SHADE_CHUNKS = 4
 
 
@@ -563,9 +564,10 @@ def _shade_all(light: _Light, origins: NDArray, directions: NDArray, out: _Sampl
     """Fill `out` for every ray, in slices (see `render`'s chunk), adding each stage's seconds."""
     r = len(origins)
     # the rays are cast `chunk` at a time (their work arrays are rays x planes), but shaded
-    # up to SHADE_CHUNKS chunks at a time: each call of the direct light builds every solid's
-    # shadow volumes for its points again, and that cost is per call, not per point. Slices
-    # run on threads (NumPy releases the GIL), each writing only its own samples
+    # up to SHADE_CHUNKS chunks at a time: each call of the direct light has costs per call,
+    # not per point (the sorting of its points against all the volumes of the picture's store,
+    # each light's set-up). Slices run on threads (NumPy releases the GIL), each writing only
+    # its own samples
     workers = max(1, min(os.cpu_count() or 1, -(-r // chunk)))
     step = max(1, min(chunk * SHADE_CHUNKS, -(-r // workers)))
     # asked for: every slice; by default: as the command line shows stages longer than a second
