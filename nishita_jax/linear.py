@@ -92,7 +92,10 @@ def _entries(receivers: Float[NDArray, "S 3"], normals: Float[NDArray, "S 3"], s
     centres = tri.mean(axis=1)
     grids = mesh.faces
     eu_of, ev_of = np.array([g.eu for g in grids]), np.array([g.ev for g in grids])
-    ends = point_ends(occluders, np.concatenate([receivers, centres]), length_scale=length_scale) if occluders is not None and not occluders.empty else None
+    # each receiver and triangle centre classified once as a segment end (`pairs_visible`)
+    shadowed = occluders is not None and not occluders.empty
+    both = np.concatenate([receivers, centres]) if shadowed else None
+    ends = point_ends(occluders, both, length_scale=length_scale) if shadowed else None
     # pairs in blocks of about _ROWS (pair, triangle) rows: the hull room's 11 million near pairs
     # at once held 4 KB a pair (+4.4 GB a million)
     total = np.cumsum(count[pj])
@@ -108,11 +111,9 @@ def _entries(receivers: Float[NDArray, "S 3"], normals: Float[NDArray, "S 3"], s
         q = start[pc][pair] + np.arange(len(pair)) - np.repeat(np.cumsum(reps) - reps, reps)
         s_of, j_of = ps[pair], pc[pair]
         f = point_polygon_factor(receivers[s_of], normals[s_of], tri[q], np.full(len(q), 3), length_scale=length_scale)
-        if ends is not None:
+        if shadowed:
             live = np.flatnonzero(f > 0.0)
-            # each receiver and triangle centre classified once as a segment end (`pairs_visible`)
-            seen = pairs_visible(occluders, np.concatenate([receivers, centres]), s_of[live], len(receivers) + q[live],
-                                 length_scale=length_scale, ends=ends)
+            seen = pairs_visible(occluders, both, s_of[live], len(receivers) + q[live], length_scale=length_scale, ends=ends)
             f[live[~seen]] = 0.0
         r = row_of[j_of]
         d = centres[q] - pos[j_of]
