@@ -40,6 +40,7 @@ __all__ = [
     "polygon_plane_deviation",
     "polygon_is_convex",
     "clip_polygon",
+    "plane_sides",
     "inside_polygon",
     "points_inside",
     "ray_polyhedron_hits",
@@ -133,11 +134,10 @@ class ConvexPolyhedron:
     def clipped(self, plane: Float[NDArray, " 4"]) -> "ConvexPolyhedron | None":
         """The part on the inner side (F <= 0) of `plane`, or None if empty or flat."""
         plane = np.asarray(plane, dtype=np.float64)
-        scale = float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
-        s = self.vertices @ plane[:3] + plane[3]
-        if np.all(s <= TOL.on_surface * scale):
+        inner, outer = plane_sides(self.vertices[None], plane)
+        if inner[0]:
             return self
-        if np.all(s >= -TOL.on_surface * scale):
+        if outer[0]:
             return None
         pieces = [clip_polygon(self.face_polygon(k), plane) for k in range(len(self.faces))]
         points = [p for p in pieces if p is not None and len(p) >= 3]
@@ -147,6 +147,16 @@ class ConvexPolyhedron:
             return hull_polyhedron(np.concatenate(points))
         except GeometryError:
             return None
+
+
+def plane_sides(vertices: Float[NDArray, "B V 3"], plane: Float[NDArray, " 4"]) -> tuple[Bool[NDArray, " B"], Bool[NDArray, " B"]]:
+    """For each of B vertex sets (of solids), whether it lies wholly on the inner side (F <= 0) of
+    `plane` and whether wholly on the outer side, within TOL.on_surface of the set's diagonal: the
+    test `ConvexPolyhedron.clipped` makes before it clips, for many solids at once."""
+    plane = np.asarray(plane, dtype=np.float64)
+    tol = TOL.on_surface * np.linalg.norm(vertices.max(axis=1) - vertices.min(axis=1), axis=1)
+    s = np.einsum("bvc,c->bv", vertices, plane[:3]) + plane[3]
+    return np.all(s <= tol[:, None], axis=1), np.all(s >= -tol[:, None], axis=1)
 
 
 def box_polyhedron(lo: Float[NDArray, " 3"] | Sequence[float], hi: Float[NDArray, " 3"] | Sequence[float]) -> ConvexPolyhedron:

@@ -43,7 +43,7 @@ import numpy as np
 from ._lazy import convex_hull
 from ._tolerance import TOL
 from ._types import Bool, Float, Int, NDArray
-from .geometry import ConvexPolyhedron, polygon_normal
+from .geometry import ConvexPolyhedron, plane_sides, polygon_normal
 from .polytopes import SMALL_POINTS, facet_planes, hull_planes
 
 __all__ = ["ShadowVolumes", "VolumeStore", "cone_planes", "shadow_volumes", "classify_points", "source_reach"]
@@ -205,9 +205,7 @@ def _lit_parts(solids: Sequence[ConvexPolyhedron], cut: Float[NDArray, " 4"]) ->
     (most lie wholly on one side: only those across the plane are clipped one by one)."""
     parts: list[ConvexPolyhedron | None] = list(solids)
     for st in _Stack.of(solids):
-        s = np.einsum("bvc,c->bv", st.vertices, cut[:3]) + cut[3]
-        tol = TOL.on_surface * np.linalg.norm(st.vertices.max(axis=1) - st.vertices.min(axis=1), axis=1)
-        for k, inner, outer in zip(st.index, np.all(s <= tol[:, None], axis=1), np.all(s >= -tol[:, None], axis=1)):
+        for k, inner, outer in zip(st.index, *plane_sides(st.vertices, cut)):
             if not inner:
                 parts[k] = None if outer else solids[k].clipped(cut)
     return parts
