@@ -470,5 +470,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         show_progress(False)
 
 
+def run() -> None:
+    """The console script: `main`, then an exit that skips the interpreter's teardown.
+
+    Freeing JAX's and XLA's objects one by one after the atexit handlers took 0.45-0.6 s of
+    every command here (a bare ``import jax`` and one jitted sum: 0.46 s), a sixth of a cold
+    `solve`.  Every output is written and closed inside `main` (`outputs.Outputs`); the
+    atexit handlers (jax.distributed's shutdown, logging) still run, and the streams are
+    flushed, before the process ends."""
+    code = main()
+    import atexit
+
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more can reach it
+            code = code or 1
+    os._exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    run()

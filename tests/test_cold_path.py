@@ -60,6 +60,25 @@ def test_solve_of_a_box_room_imports_none_of_the_slow_packages(tmp_path):
     assert (tmp_path / "out.csv").read_text().count("\n") == 2
 
 
+def test_the_console_exit_skips_teardown_but_keeps_outputs_streams_and_status(tmp_path):
+    """`cli.run` ends the process with os._exit after main: the CSV is whole, what was printed
+    reaches a pipe, the atexit handlers ran, and a bad input still exits with status 2."""
+    scene = tmp_path / "box.toml"
+    scene.write_text(BOX)
+    env = {"NISHITA_JAX_CACHE": "0", "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
+    code = ("import atexit, sys\natexit.register(lambda: print('ATEXIT', file=sys.stderr))\n"
+            "sys.argv[0] = 'nishita-jax'\nfrom nishita_jax.cli import run\nrun()\nprint('NOT REACHED')\n")
+    out = subprocess.run([sys.executable, "-c", code, "solve", str(scene), "--csv", str(tmp_path / "out.csv")],
+                         capture_output=True, text=True, timeout=300, env=env)
+    assert out.returncode == 0, out.stderr
+    assert "floor" in out.stdout and "NOT REACHED" not in out.stdout
+    assert out.stderr.rstrip().endswith("ATEXIT")
+    assert (tmp_path / "out.csv").read_text().count("\n") == 2
+    bad = subprocess.run([sys.executable, "-m", "nishita_jax.cli", "solve", str(tmp_path / "missing.toml")],
+                         capture_output=True, text=True, timeout=300, env=env)
+    assert bad.returncode == 2 and "nishita-jax: error:" in bad.stderr
+
+
 def _cloud(seed: int, n: int, flat: bool) -> np.ndarray:
     rng = np.random.default_rng(seed)
     p = rng.normal(size=(n, 3))
