@@ -180,12 +180,12 @@ def _process_age() -> float:
 
 def cmd_solve(args: argparse.Namespace) -> int:
     devices = _devices(args)
-    scene, _, _, _ = _load(args)
+    scene, _, mesh, _ = _load(args)
     with Outputs(scene.inputs) as outs:
         outs.add("--csv", args.csv if _writes() else None)
         outs.add("--json", args.json if _writes() else None)
         outs.reserve()
-        result = solve_scene(scene, error_estimate=True, devices=devices, max_memory=_max_memory(args))
+        result = solve_scene(scene, error_estimate=True, devices=devices, max_memory=_max_memory(args), mesh=mesh)
         outs.commit({"--csv": _text(lambda fh: write_solve_csv(result, fh)),
                      "--json": _text(lambda fh: write_solve_json(result, fh))})
     if _writes():
@@ -199,14 +199,14 @@ def cmd_render(args: argparse.Namespace) -> int:
     if args.exr is not None and not args.exr.lower().endswith(".exr"):
         raise UsageError(f"--exr {args.exr}: the file name must end in .exr")
     devices = _devices(args)
-    scene, _, _, _ = _load(args)
+    scene, _, mesh, _ = _load(args)
     with Outputs(scene.inputs) as outs:
         # OpenImageIO picks the format by the file name: the temporaries keep the extension
         outs.add("-o", args.output if _writes() else None, suffix=os.path.splitext(args.output)[1])
         outs.add("--exr", args.exr if _writes() else None, suffix=".exr")
         outs.reserve()
         picture = render_scene(scene, view=args.view, samples=args.samples, isolux=args.isolux, devices=devices,
-                               max_memory=_max_memory(args), supersample=args.supersample)
+                               max_memory=_max_memory(args), supersample=args.supersample, mesh=mesh)
         outs.commit({"-o": lambda path: write_image(path, picture, args.view, atomic=False),
                      "--exr": lambda path: write_image(path, picture, args.view, atomic=False)})
     if not _writes():

@@ -33,7 +33,7 @@ from .celldirect import mean_direct
 from .colour import LUMINANCE, Channels, material_channels
 from .devices import Devices, device_mesh, replicate, shard_operator
 from .en12464 import check_requirements, surface_results
-from .errors import InternalError, SceneError
+from .errors import ArgumentError, InternalError, SceneError
 from .formfactor import AbstractFormFactors, DenseFormFactors, mesh_operator
 from .geometry import ConvexPolyhedron
 from .hierarchy import hierarchical_links, hierarchical_operator
@@ -122,7 +122,7 @@ class _Clock:
 
 def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bool = False, dtype: DTypeLike | None = None,
             warm_start: bool = False, error_estimate: bool | None = None, devices: Devices = None,
-            max_memory: int | None = None, targets: bool = True) -> Prepared:
+            max_memory: int | None = None, targets: bool = True, mesh: Mesh | None = None) -> Prepared:
     """All the geometry-only work for `scene` (see the module docstring).
 
     width: the mesh width W of eq. (10), default the scene's.  With
@@ -152,6 +152,10 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
     ``dense_limit=max_memory // 2``); default: the memory free.
     targets: False for a job that reads no sensor or grid (a picture): none
     are computed.  A refined mesh keeps them: they steer the refinement.
+    mesh: `mesh.build_mesh` of this scene at this width, where the caller has
+    built it already (the command line, for the job's estimate): used as it
+    is instead of a second build (the floor's took 4-5 s).  A refined mesh
+    builds its own passes and does not read it.
     """
     dtype = check_float(dtype)
     spread = device_mesh(devices)
@@ -162,12 +166,14 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
         error_estimate = bool(refine)
     base = default_width(scene) if given is None else MeshSettings(width=given).width
     assert base is not None
+    if mesh is not None and mesh.width != base:
+        raise ArgumentError(f"mesh: built at width {mesh.width:g} m, but this prepare meshes at {base:g} m")
     # what no mesh changes (the targets' direct light) once, for both passes of a refined mesh too,
     # charged to the final one's direct stage
     lit = target_light(scene, read=targets or bool(refine))
     if not refine:
         final = _prepare_on(scene, base, lit, unshadowed_operator=unshadowed_operator, dtype=dtype, warm_start=warm_start,
-                            dense_limit=dense_limit)
+                            dense_limit=dense_limit, mesh=mesh)
         final = _spread(final, spread)
         t1 = time.perf_counter()
         # the coarse solution on the final mesh's geometry (twogrid): no second mesh, light or operator
@@ -201,12 +207,12 @@ def _refined(scene: Scene, coarse: "Prepared", base: float, coarse_width: float,
 
 def _prepare_on(scene: Scene, width: float, lit: TargetLight, plans: list[FacePlan] | None = None, *, unshadowed_operator: bool = False,
                 dtype: DTypeLike | None = None, warm_start: bool = False, devices: DeviceMesh | None = None, dense_limit: int | None = None,
-                ) -> "Prepared":  # long: the stages in order
-    """`prepare` on the mesh of `width` (or of `plans`, `mesh.build_mesh`) for the targets of `lit`; the operator's
-    rows over the `devices` mesh."""
+                mesh: Mesh | None = None) -> "Prepared":  # long: the stages in order
+    """`prepare` on the mesh of `width` (or of `plans`, `mesh.build_mesh`; or `mesh`, built so already) for the targets
+    of `lit`; the operator's rows over the `devices` mesh."""
     clock = _Clock()
     scale = scene.length_scale
-    mesh = build_mesh(scene, width, plans=plans)
+    mesh = build_mesh(scene, width, plans=plans) if mesh is None else mesh
     clock.lap("mesh")
 
     # Every mesh quantity (E0, v_ij, form factors) is evaluated at the area
@@ -567,14 +573,15 @@ def error_estimate_of(fine: Float[NDArray, " T"], coarse: Float[NDArray, " T"], 
 
 
 def solve_scene(scene: Scene, *, width: float | None = None, dtype: DTypeLike | None = None, warm_start: bool = False,
-                error_estimate: bool | None = None, devices: Devices = None, max_memory: int | None = None) -> Result:
+                error_estimate: bool | None = None, devices: Devices = None, max_memory: int | None = None,
+                mesh: Mesh | None = None) -> Result:
     """`evaluate` of `prepare` (same options): what ``nishita-jax solve`` runs (with error_estimate=True).
 
     Maintained values where the scene gives maintenance factors, with the
     initial ones (every light at 1) in `Result.initial`.
     """
     prepared = prepare(scene, width=width, dtype=dtype, warm_start=warm_start, error_estimate=error_estimate, devices=devices,
-                       max_memory=max_memory)
+                       max_memory=max_memory, mesh=mesh)
     result = evaluate(prepared)
     if np.all(scene.maintenance_factors() == 1.0):
         return result
@@ -582,13 +589,15 @@ def solve_scene(scene: Scene, *, width: float | None = None, dtype: DTypeLike | 
 
 
 def render_scene(scene: Scene, *, view: str = "luminance", samples: int | None = None, isolux: bool = False,
-                 devices: Devices = None, max_memory: int | None = None, supersample: str | None = None) -> Picture:
+                 devices: Devices = None, max_memory: int | None = None, supersample: str | None = None,
+                 mesh: Mesh | None = None) -> Picture:
     """The camera's view (`render.render`, its `supersample`) after a prepare and evaluate; "panels" also solves without
-    shadows. devices, max_memory: as for `prepare`. ``metadata["solve_seconds"]``: the solve's stages (`Result.seconds`)."""
+    shadows. devices, max_memory, mesh: as for `prepare`. ``metadata["solve_seconds"]``: the solve's stages (`Result.seconds`)."""
     if scene.camera is None:
         raise SceneError("camera: missing (render needs a [camera] table)")
     # a picture reads no sensor or grid: their direct light and weights are not computed
-    prepared = prepare(scene, unshadowed_operator=(view == "panels"), devices=devices, max_memory=max_memory, targets=False)
+    prepared = prepare(scene, unshadowed_operator=(view == "panels"), devices=devices, max_memory=max_memory, targets=False,
+                       mesh=mesh)
     result = evaluate(prepared)
     unshadowed = evaluate(dataclasses.replace(prepared, operator=prepared.operator_unshadowed)).mesh_indirect if view == "panels" else None
     picture = render(scene, prepared.mesh, result.mesh_indirect, view=view, samples=samples, indirect_unshadowed=unshadowed,

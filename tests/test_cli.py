@@ -388,3 +388,24 @@ def test_an_export_that_fails_leaves_nothing(inputs, tmp_path, capsys):
     assert err.startswith("nishita-jax: error: light[1].ies: lamp.ies: ") and "ballast factor" in err and err.count("\n") == 1
     assert not out.exists() and not (tmp_path / "m.xml").exists() and not (tmp_path / "m_meshes").exists()
     assert _no_temporaries(tmp_path)
+
+
+def test_the_mesh_built_for_the_estimate_is_the_one_solved(small, monkeypatch):
+    """The command line builds the mesh once: `solve_scene` reuses it and gives the numbers of its own
+    build, and a mesh of another width is refused rather than silently solved."""
+    from nishita_jax import pipeline
+    from nishita_jax.errors import ArgumentError
+    from nishita_jax.mesh import build_mesh
+    from nishita_jax.scenefile import load_scene
+
+    scene = load_scene(small)
+    mesh = build_mesh(scene)
+    built = []
+    monkeypatch.setattr(pipeline, "build_mesh", lambda *a, **k: built.append(1) or build_mesh(*a, **k))
+    given = pipeline.solve_scene(scene, mesh=mesh)
+    assert built == []
+    fresh = pipeline.solve_scene(scene)
+    assert built == [1]
+    assert given.target_total.tolist() == fresh.target_total.tolist()
+    with pytest.raises(ArgumentError, match="width"):
+        pipeline.solve_scene(scene, mesh=build_mesh(scene, 0.4))
