@@ -477,8 +477,11 @@ def run() -> None:
     every command here (a bare ``import jax`` and one jitted sum: 0.46 s), a sixth of a cold
     `solve`.  Every output is written and closed inside `main` (`outputs.Outputs`); the
     atexit handlers (jax.distributed's shutdown, logging) still run, and the streams are
-    flushed, before the process ends."""
+    flushed, before the process ends.  Under a profiler or tracer (``python -m cProfile``, which
+    writes its figures after the module returns) the exit is the ordinary one."""
     code = main()
+    if sys.getprofile() is not None or sys.gettrace() is not None:
+        sys.exit(code)
     import atexit
 
     atexit._run_exitfuncs()

@@ -43,7 +43,7 @@ from .direct import polygon_illuminance_padded
 from .budget import Progress
 from .errors import ArgumentError
 from .mesh import Mesh
-from .neighbours import pairs_between, pairs_within
+from .neighbours import close_pairs, pairs_between
 from .visibility import PackedVisibility, check_visibility
 
 __all__ = [
@@ -478,19 +478,6 @@ class NearField:
         return len(self.rows)
 
 
-def _close_pairs(
-    points: Float[NDArray, "n 3"], cell_size: Float[NDArray, " n"], c: float
-) -> tuple[Int[NDArray, " m"], Int[NDArray, " m"]]:
-    """Ordered pairs (i, j), i != j, closer than c * max(cell_size_i, cell_size_j), by a grid of cells."""
-    pairs = pairs_within(points, c * float(cell_size.max()))
-    a, b = pairs[:, 0], pairs[:, 1]
-    close = np.linalg.norm(np.take(points, a, axis=0) - np.take(points, b, axis=0), axis=1) < c * np.maximum(
-        cell_size[a], cell_size[b]
-    )
-    a, b = a[close], b[close]
-    return np.concatenate([a, b]), np.concatenate([b, a])
-
-
 def _off_plane_and_visible(points: Float[NDArray, "n 3"], normals: Float[NDArray, "n 3"], i: Int[NDArray, " m"],
                            j: Int[NDArray, " m"], visibility: PackedVisibility, eps: float) -> Bool[NDArray, " m"]:
     """The pairs off one plane (on one, kernel = exact = 0) that see each other, in blocks: a floor's
@@ -543,7 +530,7 @@ def near_field(
     if n < 2 or c == 0.0:
         return NearField(empty, empty, np.zeros(0), np.zeros(0), r2_min, float(c), time.perf_counter() - t0)
     scale = length_scale_of(points, cells.poly)
-    i, j = _close_pairs(points, cell_size, c)
+    i, j = close_pairs(points, cell_size, c)
     keep = _off_plane_and_visible(points, normals, i, j, visibility, TOL.on_surface * scale)
     i, j = i[keep], j[keep]
 

@@ -5,8 +5,9 @@ one fixed radius over a few thousand points: a grid of cells one radius wide
 answers that with sorts and searches, and spares every command the import of
 scipy.spatial (0.8 s of a cold start on a 2-core machine, more than the
 queries it served). Results are the same pairs as ``cKDTree``'s
-(``query_pairs``, ``sparse_distance_matrix``, ``query_ball_point``: distance
-<= r), in lexicographic order.
+(``query_pairs``, ``sparse_distance_matrix``: distance <= r), in
+lexicographic order; `close_pairs` gives the near field's pairs, and their
+number for a job's estimate, by the same rule.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import numpy as np
 
 from ._types import Float, Int, NDArray
 
-__all__ = ["pairs_between", "pairs_within", "count_within"]
+__all__ = ["close_pairs", "pairs_between", "pairs_within"]
 
 #: cells per axis at most: the keys of three axes fit in 63 bits (a radius far
 #: below the points' spread gets wider cells: still right, only more candidates)
@@ -27,6 +28,9 @@ _MAX_CELLS = 1 << 20
 _BLOCK_CANDIDATES = 1 << 22
 
 _OFFSETS = np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij"), axis=-1).reshape(-1, 3)
+#: the cell itself and the 13 neighbours after it in (x, y, z) order: every unordered pair of points in
+#: neighbouring cells is met once, from the earlier cell (or, in one cell, as i < j)
+_HALF = _OFFSETS[13:]
 
 
 def _cells(a: Float[NDArray, "n 3"], b: Float[NDArray, "m 3"], r: float) -> tuple[Int[NDArray, "n 3"], Int[NDArray, "m 3"]]:
@@ -41,28 +45,39 @@ def _key(c: Int[NDArray, "k 3"]) -> Int[NDArray, " k"]:
     return (c[:, 0] << 42) | (c[:, 1] << 21) | c[:, 2]
 
 
-def _candidates(a: Float[NDArray, "n 3"], b: Float[NDArray, "m 3"], r: float
+def _candidates(a: Float[NDArray, "n 3"], b: Float[NDArray, "m 3"], r: float, *, half: bool = False
                 ) -> Iterator[tuple[Int[NDArray, " k"], Int[NDArray, " k"], Float[NDArray, " k"]]]:
     """(i, j, squared distance) of every a_i, b_j in neighbouring cells (a superset), in blocks of
     consecutive i holding about _BLOCK_CANDIDATES pairs each: the candidates are several times the
-    pairs kept, and a floor's 6.7 million near pairs held 1.2 GiB of them at once."""
+    pairs kept, and a floor's 6.7 million near pairs held 1.2 GiB of them at once.
+
+    half (b is a): each unordered pair once, from `_HALF`'s 14 cells instead of 27, with i < j
+    within a cell; (i, j) then comes in either order."""
     ca, cb = _cells(a, b, r)
     kb = _key(cb)
     order = np.argsort(kb, kind="stable")
     kb = kb[order]
-    # each query point against the points of its 27 neighbouring cells
-    keys = _key((ca[:, None, :] + _OFFSETS[None]).reshape(-1, 3))
+    offsets = _HALF if half else _OFFSETS
+    # each query point against the points of its neighbouring cells
+    keys = _key((ca[:, None, :] + offsets[None]).reshape(-1, 3))
     start = np.searchsorted(kb, keys, side="left")
     count = np.searchsorted(kb, keys, side="right") - start
-    per_query = np.cumsum(count.reshape(len(a), len(_OFFSETS)).sum(axis=1))
+    if half:
+        # in its own cell (offset 0, the first), a point meets only those sorted after it
+        rank = np.empty(len(a), np.int64)
+        rank[order] = np.arange(len(a))
+        own = np.arange(0, len(keys), len(offsets))
+        count[own] = start[own] + count[own] - rank - 1
+        start[own] = rank + 1
+    per_query = np.cumsum(count.reshape(len(a), len(offsets)).sum(axis=1))
     cuts = np.searchsorted(per_query, np.arange(_BLOCK_CANDIDATES, int(per_query[-1]) if len(a) else 0, _BLOCK_CANDIDATES))
     bounds = np.unique(np.concatenate([[0], cuts + 1, [len(a)]])) if len(a) else np.zeros(1, np.int64)
     for q0, q1 in zip(bounds[:-1], bounds[1:]):
-        s, c = start[q0 * len(_OFFSETS):q1 * len(_OFFSETS)], count[q0 * len(_OFFSETS):q1 * len(_OFFSETS)]
+        s, c = start[q0 * len(offsets):q1 * len(offsets)], count[q0 * len(offsets):q1 * len(offsets)]
         nonempty = np.flatnonzero(c)
         s, c = s[nonempty], c[nonempty]
         total = int(c.sum())
-        qi = q0 + np.repeat(nonempty // len(_OFFSETS), c)
+        qi = q0 + np.repeat(nonempty // len(offsets), c)
         first = np.repeat(s - (np.cumsum(c) - c), c)
         qj = order[first + np.arange(total)]
         yield qi, qj, _distance(a, b, qi, qj, square=True)
@@ -99,21 +114,46 @@ def pairs_between(a: Float[NDArray, "n 3"], b: Float[NDArray, "m 3"], r: float
 
 
 def pairs_within(points: Float[NDArray, "n 3"], r: float) -> Int[NDArray, "p 2"]:
-    """(p, 2) pairs i < j of `points` with |x_i - x_j| <= r, sorted (as ``cKDTree.query_pairs``)."""
-    i, j, _ = pairs_between(points, points, r)
-    upper = i < j
-    return np.stack([i[upper], j[upper]], axis=1)
+    """(p, 2) pairs i < j of `points` with |x_i - x_j| <= r, sorted (as ``cKDTree.query_pairs``).
 
-
-def count_within(points: Float[NDArray, "n 3"], r: Float[NDArray, " n"]) -> Int[NDArray, " n"]:
-    """(n,) how many points (itself included) lie within r_i of point i (``query_ball_point``'s lengths)."""
-    r = np.asarray(r, dtype=np.float64).reshape(-1)
-    if len(r) == 0:
-        return np.zeros(0, np.int64)
+    Each pair is met once (`_candidates` with half): half the candidates of `pairs_between`."""
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    out = np.zeros(len(r), np.int64)
-    for i, j, d2 in _candidates(p, p, float(r.max())):
-        near = d2 <= (r[i] * r[i]) * (1.0 + 1e-12)
-        i, j = i[near], j[near]
-        out += np.bincount(i[_distance(p, p, i, j) <= r[i]], minlength=len(r))
-    return out
+    if len(p) < 2 or not r >= 0.0:
+        return np.zeros((0, 2), np.int64)
+    parts = []
+    for qi, qj, d2 in _candidates(p, p, float(r), half=True):
+        near = d2 <= r * r * (1.0 + 1e-12)
+        qi, qj = qi[near], qj[near]
+        keep = _distance(p, p, qi, qj) <= r
+        parts.append((np.minimum(qi[keep], qj[keep]), np.maximum(qi[keep], qj[keep])))
+    i, j = (np.concatenate(x) for x in zip(*parts))
+    o = np.lexsort((j, i))
+    return np.stack([i[o], j[o]], axis=1)
+
+
+def close_pairs(points: Float[NDArray, "n 3"], size: Float[NDArray, " n"], c: float, *, count_only: bool = False
+                ) -> tuple[Int[NDArray, " m"], Int[NDArray, " m"]] | int:
+    """Ordered pairs (i, j), i != j, with |x_i - x_j| < c max(size_i, size_j): each unordered pair
+    tested once (`_candidates` with half), i's pairs before j's.  count_only: their number, block by
+    block, holding no pair (a job's estimate, before it is refused or run)."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    size = np.asarray(size, dtype=np.float64).reshape(-1)
+    if len(p) < 2:
+        return 0 if count_only else (np.zeros(0, np.int64), np.zeros(0, np.int64))
+    r = c * float(size.max())
+    rows, cols, total = [], [], 0
+    for qi, qj, d2 in _candidates(p, p, r, half=True):
+        near = d2 <= r * r * (1.0 + 1e-12)
+        qi, qj = qi[near], qj[near]
+        close = _distance(p, p, qi, qj) < c * np.maximum(size[qi], size[qj])
+        qi, qj = qi[close], qj[close]
+        total += 2 * len(qi)
+        if not count_only:
+            rows.append(np.minimum(qi, qj))
+            cols.append(np.maximum(qi, qj))
+    if count_only:
+        return total
+    a, b = np.concatenate(rows), np.concatenate(cols)
+    o = np.lexsort((b, a))
+    a, b = a[o], b[o]
+    return np.concatenate([a, b]), np.concatenate([b, a])

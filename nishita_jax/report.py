@@ -23,7 +23,7 @@ from .hierarchy import hierarchical_links
 from .ies import FILE_GENERATION_TYPES
 from .lights import IESPointLight, LDTPointLight, Light
 from .mesh import Mesh
-from .neighbours import count_within
+from .neighbours import close_pairs
 from .nearfield import NEAR_FIELD_CELLS, mesh_positions
 from .placement import far_from_origin, point_warnings
 from .pipeline import Result
@@ -170,9 +170,9 @@ def scene_job(scene: Scene, targets: Targets | None, mesh: Mesh | None, command:
 
 @functools.lru_cache(maxsize=1)
 def _near_pairs(mesh: Mesh) -> int:
-    """The mesh's pairs within the near field's radius (a mesh hashes by identity: the command
+    """The ordered mesh pairs the exact near field takes (`neighbours.close_pairs`, counted; a mesh hashes by identity: the command
     line estimates its jobs twice on one mesh, before and after building the targets)."""
-    return int(count_within(mesh_positions(mesh), NEAR_FIELD_CELLS * mesh.cell_size).sum()) if mesh.n else 0
+    return close_pairs(mesh_positions(mesh), mesh.cell_size, NEAR_FIELD_CELLS, count_only=True)
 
 
 def describe_mesh(scene, mesh, *, seconds: float) -> list[str]:

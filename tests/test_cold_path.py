@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, HalfspaceIntersection, cKDTree
 
-from nishita_jax.neighbours import count_within, pairs_between, pairs_within
+from nishita_jax.neighbours import close_pairs, pairs_between, pairs_within
 from nishita_jax.polytopes import chebyshev_ball, halfspace_triangles, hull_planes
 
 BOX = """
@@ -125,7 +125,8 @@ def test_chebyshev_ball_and_corners_match_highs_and_qhull(seed, n):
 
 @pytest.mark.parametrize("block", [1 << 22, 97])
 def test_neighbours_are_the_k_d_trees_pairs(block, monkeypatch):
-    """The same pairs as scipy's k-d tree, whether the candidates come in one block or in many."""
+    """The same pairs as scipy's k-d tree (and, for the near field's pairs, as all n^2 distances),
+    whether the candidates come in one block or in many."""
     from nishita_jax import neighbours
 
     monkeypatch.setattr(neighbours, "_BLOCK_CANDIDATES", block)
@@ -141,8 +142,14 @@ def test_neighbours_are_the_k_d_trees_pairs(block, monkeypatch):
         assert np.allclose(d, dm["v"][order], rtol=1e-15, atol=0)
         pairs = cKDTree(a).query_pairs(r, output_type="ndarray")
         assert np.array_equal(pairs_within(a, r), pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))])
-        radii = rng.random(n) * r
-        assert np.array_equal(count_within(a, radii), cKDTree(a).query_ball_point(a, r=radii, return_length=True))
+        size = (0.5 + rng.random(n)) * r / 3.0
+        i, j = close_pairs(a, size, 3.0)
+        d = np.linalg.norm(a[:, None] - a[None], axis=2)
+        want = (d < 3.0 * np.maximum(size[:, None], size[None])) & ~np.eye(n, dtype=bool)
+        got = np.zeros((n, n), bool)
+        got[i, j] = True
+        assert len(i) == want.sum() == close_pairs(a, size, 3.0, count_only=True) and np.array_equal(got, want)
+        assert np.all(i[: len(i) // 2] < j[: len(i) // 2]) and np.array_equal(i[len(i) // 2:], j[: len(i) // 2])
     far = np.array([[0.0, 0.0, 0.0], [1e9, 0.0, 0.0], [1e-9, 0.0, 0.0]])  # a radius far below the spread
     assert pairs_within(far, 1e-8).tolist() == [[0, 2]]
 
