@@ -123,9 +123,26 @@ def lambert_edge_terms(
     """
     points = np.asarray(points, dtype=np.float64)
     normals = np.asarray(normals, dtype=np.float64)
-    normals = normals / np.maximum(np.linalg.norm(normals, axis=-1, keepdims=True), 1e-300)
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
+    rows = max(1, _EDGE_BLOCK // max(1, a.shape[1]))
+    if len(points) <= rows:
+        return _edge_terms(points, normals, a, b)
+    # block by block: the dozen temporaries of a block stay in cache; over a picture's 307,200
+    # points at once they were 3-10 times slower (fresh pages and memory traffic), same bits
+    out = np.empty(a.shape[:2])
+    for s in range(0, len(points), rows):
+        out[s:s + rows] = _edge_terms(points[s:s + rows], normals[s:s + rows], a[s:s + rows], b[s:s + rows])
+    return out
+
+
+#: edge terms per block of `lambert_edge_terms` (about 128 KiB per temporary)
+_EDGE_BLOCK = 1 << 14
+
+
+def _edge_terms(points: Float[NDArray, "N 3"], normals: Float[NDArray, "N 3"], a: Float[NDArray, "N K 3"],
+                b: Float[NDArray, "N K 3"]) -> Float[NDArray, "N K"]:
+    normals = normals / np.maximum(np.linalg.norm(normals, axis=-1, keepdims=True), 1e-300)
     # component planes (structure of arrays): several times faster than np.cross
     ux, uy, uz = (a[..., i] - points[:, None, i] for i in range(3))
     ex, ey, ez = (b[..., i] - a[..., i] for i in range(3))
@@ -145,7 +162,16 @@ def _horizon_planes(points: NDArray, normals: NDArray) -> NDArray:
 
 
 def _clipped_contour(points: NDArray, normals: NDArray, poly: NDArray, count: NDArray) -> NDArray:
-    """sum of lambert_edge_terms over each polygon clipped to its point's horizon."""
+    """sum of lambert_edge_terms over each polygon clipped to its point's horizon, block by block of
+    points (as `lambert_edge_terms`, for the clip's temporaries)."""
+    rows = max(1, _EDGE_BLOCK // max(1, poly.shape[1]))
+    if len(points) <= rows:
+        return _clipped_block(points, normals, poly, count)
+    return np.concatenate([_clipped_block(points[s:s + rows], normals[s:s + rows], poly[s:s + rows], count[s:s + rows])
+                           for s in range(0, len(points), rows)])
+
+
+def _clipped_block(points: NDArray, normals: NDArray, poly: NDArray, count: NDArray) -> NDArray:
     out = np.zeros(len(points))
     # a polyhedron's face lights only the points in front of it: skip the rest
     rows = np.flatnonzero(count > 0)

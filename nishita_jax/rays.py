@@ -28,6 +28,8 @@ __all__ = ["Hit", "camera_rays", "cast_rays", "DEFAULT_CHUNK"]
 
 #: rays per chunk: bounds the (rays x planes) work arrays to tens of MB.
 DEFAULT_CHUNK = 1 << 16
+#: rays `cast_rays` works on at once, whatever its chunk
+_CAST_BLOCK = 1 << 14
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -188,7 +190,9 @@ def cast_rays(
     centres, radii = _bounding_spheres(surfaces)
     t = np.full(n, np.inf)
     gf = np.full(n, -1, dtype=np.int64)
-    chunk = max(1, int(chunk))
+    # never more than _CAST_BLOCK at a time: a picture's 65,536-ray chunks cast 1.5 times slower than
+    # blocks of 16,384 (fresh pages and memory traffic for the rays x solids arrays), same hits
+    chunk = max(1, min(int(chunk), _CAST_BLOCK))
     solid = ~np.array([s.is_room for s in surfaces])
     # relative to the scene's middle, so that far-off coordinates lose no digits in the cull
     ref = centres.mean(axis=0)
