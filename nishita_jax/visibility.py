@@ -301,13 +301,17 @@ def pairs_visible(
     eps = TOL.ray_offset * scale
     eta = TOL.on_surface * scale
     frame = _frame_or_none(occluders, scale)
-    a, b = np.take(points, i, axis=0), np.take(points, j, axis=0)
-    need = np.flatnonzero(_bbox_meets(a, b, occluders._box))
     counts = _Counts()
-    for s in range(0, len(need), _CHUNK):
-        idx = need[s : s + _CHUNK]
-        e = None if frame is None else (ends, i[idx], ends, j[idx])
-        out[idx] = ~_resolve(occluders, a[idx], b[idx], e, eps, eta, frame, counts)
+    # gathered and tested a block at a time: over a gather's 1.3 million segments at once the
+    # coordinates and their box test cost as much as the queries (fresh pages, memory traffic)
+    for s in range(0, len(i), _CHUNK):
+        ii, jj = i[s : s + _CHUNK], j[s : s + _CHUNK]
+        a, b = np.take(points, ii, axis=0), np.take(points, jj, axis=0)
+        need = np.flatnonzero(_bbox_meets(a, b, occluders._box))
+        if len(need) == 0:
+            continue
+        e = None if frame is None else (ends, ii[need], ends, jj[need])
+        out[s + need] = ~_resolve(occluders, a[need], b[need], e, eps, eta, frame, counts)
     return out
 
 
