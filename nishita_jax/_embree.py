@@ -161,7 +161,8 @@ class Frame:
     """The two Embree scenes for one float32 frame (centre, radius M), and the grid of its solids.
 
     shrunk, grown: the scenes of the solids moved in and out by `margin`
-    (shrunk None when no solid is thick enough to keep a mesh).
+    (shrunk None when no solid is thick enough to keep a mesh); grown_solid:
+    the solid of each of the grown scene's triangles.
     """
 
     centre: Float[NDArray, " 3"]
@@ -170,6 +171,7 @@ class Frame:
     shrunk: EmbreeScene | None
     grown: EmbreeScene | None
     grid: _Grid
+    grown_solid: Int[NDArray, " T"]
 
     @property
     def host_reach(self) -> float:
@@ -190,6 +192,18 @@ class Frame:
         )
         return np.asarray(res) != -1
 
+    def first_hit(self, origins: Float[NDArray, "N 3"], dirs: Float[NDArray, "N 3"], tfar: Float[NDArray, " N"]
+                  ) -> tuple[Int[NDArray, " N"], Float[NDArray, " N"]]:
+        """(solid, t) of the first grown triangle on origin + t dir, 0 <= t <= tfar (solid -1 where none)."""
+        if self.grown is None or len(origins) == 0:
+            return np.full(len(origins), -1, np.int64), np.full(len(origins), np.inf)
+        res = self.grown.run(np.ascontiguousarray(origins - self.centre, dtype=np.float32),
+                             np.ascontiguousarray(dirs, dtype=np.float32),
+                             dists=np.ascontiguousarray(tfar, dtype=np.float32), query="INTERSECT", output=1)
+        prim = np.asarray(res["primID"])
+        solid = np.where(prim >= 0, self.grown_solid[np.maximum(prim, 0)], -1)
+        return solid, np.where(prim >= 0, np.asarray(res["tfar"], np.float64), np.inf)
+
     def safe(self, points: Float[NDArray, "m 3"]) -> Bool[NDArray, " m"]:
         """(m,) bool: the point lies within TOL.embree_safe_radius M of the frame's centre (per axis)."""
         r = TOL.embree_safe_radius * self.radius
@@ -209,7 +223,8 @@ def build_frame(
     if any(t is None for t in grown):
         raise GeometryError("an occluder could not be grown by the Embree margin")
     grid = _Grid.build(bounds, TOL.embree_reach * radius)
-    return Frame(centre, radius, margin, _embree_scene(shrunk, centre), _embree_scene(grown, centre), grid)
+    solid = np.concatenate([np.full(len(t), k, np.int64) for k, t in enumerate(grown)]) if grown else np.zeros(0, np.int64)
+    return Frame(centre, radius, margin, _embree_scene(shrunk, centre), _embree_scene(grown, centre), grid, solid)
 
 
 # --------------------------------------------------------------------------
@@ -227,6 +242,7 @@ class SegmentEnds:
             (0 or 1) they belong to; slot -1 pads
     clear:  a lower bound on the distance to every other solid
     safe:   the point is inside the float32 frame
+    host:   the first host's solid (-1 without)
     """
 
     hosts: Int[NDArray, " m"]
@@ -235,6 +251,16 @@ class SegmentEnds:
     slot: Int[NDArray, "R m"]
     clear: Float[NDArray, " m"]
     safe: Bool[NDArray, " m"]
+    host: Int[NDArray, " m"]
+
+    def leaves(self, idx: Int[NDArray, " N"], d: Float[NDArray, "N 3"]) -> Bool[NDArray, " N"]:
+        """Whether a segment from points idx along d leaves their one host outwards through a face
+        the point lies on (n_f . d > 0, F_f only grows: the host never blocks it)."""
+        out = np.zeros(len(idx), dtype=bool)
+        for r in range(len(self.f)):
+            h = np.einsum("ij,ij->i", np.take(self.normal[r], idx, axis=0), d)
+            out |= (self.slot[r][idx] == 0) & (h > 0.0)
+        return out & (self.hosts[idx] == 1)
 
     def trim(
         self, idx: Int[NDArray, " N"], d: Float[NDArray, "N 3"], length: Float[NDArray, " N"], reach: float
@@ -316,6 +342,7 @@ def classify_ends(
         np.ascontiguousarray(slot[:, :used].T),
         clear,
         frame.safe(points),
+        host[:, 0],
     )
 
 
@@ -366,10 +393,61 @@ def float32_verdicts(
         ask = None if not covered.any() else np.nonzero(~covered)[0]
         a_, s_, ta_, tb_ = _take(a_, ask), _take(s_, ask), _take(ta, ask), _take(tb, ask)
         grazed = frame.hits(frame.grown, a_ + ta_[:, None] * s_, s_, tb_ - ta_)
-        verdict = ~grazed & (_take(clear_a, ask) | _take(clear_b, ask))
+        clear_a_, clear_b_ = _take(clear_a, ask), _take(clear_b, ask)
+        verdict = ~grazed & (clear_a_ | clear_b_)
+        ia_, ib_ = _take(ia[idx], ask), _take(ib[idx], ask)
+        retry = np.flatnonzero(grazed & (clear_a_ != clear_b_))
+        if len(retry):
+            verdict[retry] = _host_exit(frame, ea, eb, a_[retry], s_[retry], _take(length[idx], ask)[retry], ta_[retry], tb_[retry],
+                                        ia_[retry], ib_[retry], clear_a_[retry])
         if ask is None:
             sure = verdict
         else:
             sure[ask] = verdict
         undecided[idx[~sure]] = True
     return out, undecided
+
+
+def _host_exit(frame: Frame, ea: SegmentEnds, eb: SegmentEnds, a: Float[NDArray, "N 3"], seg: Float[NDArray, "N 3"], length: Float[NDArray, " N"],
+               ta: Float[NDArray, " N"], tb: Float[NDArray, " N"], ia: Int[NDArray, " N"], ib: Int[NDArray, " N"],
+               clear_a: Bool[NDArray, " N"]) -> Bool[NDArray, " N"]:
+    """Sure-visible verdicts for grazed segments with one end certified and the other's trim failed.
+
+    The uncertified end lies on a face of its one host and the segment leaves it outwards
+    (`SegmentEnds.leaves`): the host never blocks it, and its grown mesh, convex and holding the
+    end, is crossed once, where the segment leaves it.  If the first grown triangle from that
+    end is the host's, no other solid's grown mesh is met before it; the rest, from half a
+    margin past that exit to the certified end, is asked again (a grown mesh entered in that
+    half margin is left again before the certified end, which lies outside all of them: the
+    query meets it there).  A trim fails so where another solid is nearer
+    than the end's grazing way out of its host (a desk face seen from 28 m across a floor):
+    most of the segments the float32 test left to the exact one."""
+    from_b = clear_a  # the a end is certified: retry from b, else from a
+    host = np.where(from_b, eb.host[ib], ea.host[ia])
+    d = np.where(from_b[:, None], -seg, seg)
+    origin = np.where(from_b[:, None], a + seg, a)
+    # along d from the end, up to the certified end's trim
+    span = np.where(from_b, 1.0 - ta, tb)
+    go = np.where(from_b, eb.leaves(ib, -seg), ea.leaves(ia, seg))
+    out = np.zeros(len(a), dtype=bool)
+    k = np.flatnonzero(go)
+    if not len(k):
+        return out
+    solid, t1 = frame.first_hit(origin[k], d[k], span[k])
+    lo = t1 + 0.5 * frame.margin / length[k]
+    left = (solid == host[k]) & (lo < span[k])
+    k, lo = k[left], lo[left]
+    out[k] = ~frame.hits(frame.grown, origin[k] + lo[:, None] * d[k], d[k], span[k] - lo)
+    return out
+    solid, t1 = frame.first_hit(origin[k], d[k], span[k])
+    exit_ = t1 + 0.5 * frame.margin / length[k]
+    k = k[(solid == hosts_of[k]) & (exit_ < span[k])]
+    if not len(k):
+        return out
+    exit_ = (t1 + 0.5 * frame.margin / length[k])[(solid == hosts_of[k]) & (exit_ < span[k])] if False else None
+    solid, t1 = frame.first_hit(origin[k], d[k], span[k])
+    lo = t1 + 0.5 * frame.margin / length[k]
+    # the rest: from that exit to the certified end's trim, on the same line
+    start = origin[k] + lo[:, None] * d[k]
+    out[k] = ~frame.hits(frame.grown, start, d[k], span[k] - lo)
+    return out

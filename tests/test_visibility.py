@@ -428,6 +428,37 @@ def test_leaving_a_face_at_a_grazing_angle(use_embree, skip):
     assert np.array_equal(segments_visible(occ, b, a, length_scale=L), ~want)
 
 
+@pytest.mark.skipif(not vis.HAVE_EMBREE, reason="embreex not installed")
+def test_a_grazing_way_out_of_the_host_beside_another_solid(monkeypatch):
+    """From the desk top 1 cm beside the monitor, rising so slowly that the segment stays within
+    the desk's grown mesh for 5 cm: the trim cannot skip that (the monitor is nearer), and the
+    first grown triangle from the end, the desk's own, says where it leaves.  Clear segments are
+    then decided without the exact test; one passing 5e-5 over a box (in its grown mesh), one
+    through it and one into the monitor get the referee's verdicts."""
+    L = float(np.linalg.norm([4, 4, 3]))
+    box = box_polyhedron([5.0, 1.4, 0.0], [5.2, 1.6, 0.78])
+    solids = [DESK, MONITOR, box]
+    occ = Occluders(solids)
+    a = np.array([[1.61, 1.5, 0.75]] * 5)
+    over = 0.75 + (0.78 + 5e-5 - 0.75) / (5.0 - 1.61) * (9.0 - 1.61)  # 5e-5 over the box's near top edge
+    b = np.array([[9.0, 1.5, 0.824], [9.0, 1.55, 0.83], [9.0, 1.5, over], [9.0, 1.5, 0.755], [1.3, 1.5, 0.9]])
+    want = ~ref_blocked(solids, a, b, L)
+    exact = []
+    real = vis.exact_blocked
+    monkeypatch.setattr(vis, "exact_blocked", lambda *args: exact.append(len(args[3])) or real(*args))
+    assert np.array_equal(segments_visible(occ, a, b, length_scale=L), want)
+    assert np.array_equal(segments_visible(occ, b, a, length_scale=L), want)
+    assert want.tolist() == [True, True, True, False, False]
+    clear = [0, 1]
+    exact.clear()
+    assert segments_visible(occ, a[clear], b[clear], length_scale=L).all()
+    assert segments_visible(occ, b[clear], a[clear], length_scale=L).all()
+    assert sum(exact) == 0
+    monkeypatch.setattr(embree_mod, "_host_exit", lambda frame, ea, eb, a, *rest: np.zeros(len(a), bool))
+    assert segments_visible(occ, a[clear], b[clear], length_scale=L).all()
+    assert sum(exact) == 2  # without the host's exit both went to the exact test
+
+
 @pytest.mark.parametrize("use_embree", BACKENDS)
 def test_thin_plate_without_a_shrunk_mesh(use_embree, rng):
     # thinner than the Embree margin: only the exact test can say it blocks
