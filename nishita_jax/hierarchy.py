@@ -72,10 +72,12 @@ THETA = 0.25
 #: error, of order (R / r)^2 and of one sign (the kernel is convex), shrinks with their
 #: radius, at no cost to a product (the factor is computed once)
 QUADRATURE_DEPTH = 4
-#: targets whose links are found together: bounds the candidate arrays (fewer where there are
-#: more than _CHUNK_SOLIDS solids, whose (pair, solid) masks grow with them)
+#: targets whose links are found together: bounds the candidate arrays (fewer where the first
+#: level's (pair, solid) masks, a bit per solid, would take more than _CHUNK_MASK_BYTES).  The
+#: floor's 532 solids had cut a block to 15 targets when the masks were a byte per solid: its
+#: links at 2 m took 33.5-36 s on one thread so, 25.9 s with 246 targets a block, the same links
 _TARGET_CHUNK = 256
-_CHUNK_SOLIDS = 32
+_CHUNK_MASK_BYTES = 1 << 26
 #: far nodes of at most this many points skip the shaft test: where some solid may block them,
 #: they get a ray to each member instead of being opened (open-plan at 4,229 and 7,601
 #: points: links 801 -> 503 and 1,154 -> 727 per point, the build 2-3 times faster, every far
@@ -360,7 +362,7 @@ def links_of(tree: ClusterTree, positions: Float[NDArray, "n 3"], normals: Float
     front_point = np.packbits(~solids_behind(occluders, positions, normals, eta)[:, :S], axis=1)
     ends = point_ends(occluders, positions, length_scale=length_scale) if S else None
     front_node = np.packbits(~solids_behind(occluders, tree.centre, tree.normal, eta)[:, :S], axis=1)
-    chunk = max(8, _TARGET_CHUNK * _CHUNK_SOLIDS // max(S, _CHUNK_SOLIDS))
+    chunk = max(8, min(_TARGET_CHUNK, _CHUNK_MASK_BYTES // max(1, len(tree.roots) * front_point.shape[1])))
     leaf_of = np.zeros(n, np.int64)
     leaf_of[tree.point[tree.point >= 0]] = np.flatnonzero(tree.point >= 0)
 
