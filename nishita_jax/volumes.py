@@ -218,6 +218,7 @@ def shadow_volumes(
     reach: float,
     length_scale: float,
     planar: bool = True,
+    lit: dict[bytes, list[ConvexPolyhedron | None]] | None = None,
 ) -> ShadowVolumes:
     """Umbra and penumbra volumes of each occluder for the source with these vertices.
 
@@ -226,6 +227,9 @@ def shadow_volumes(
               linear source (``planar=False``).
     reach:    the largest distance from a source vertex to a point that will
               be classified; the penumbra volumes are exact within it.
+    lit:      the occluders' parts on the lit side of each source plane met so far
+              (`VolumeStore`'s): sources in one plane (a ceiling's panels) clip the
+              solids that cross it once, not once each.
 
     Solids of one shape are taken together (`_Stack`, the module docstring).
     """
@@ -236,7 +240,12 @@ def shadow_volumes(
         directions = np.roll(q, -1, axis=0) - q
         extra = np.concatenate([ns[None], np.cross(ns, directions)])
         extra = extra / np.linalg.norm(extra, axis=1, keepdims=True)
-        parts = _lit_parts(occluders, np.concatenate([-ns, [ns @ q.mean(axis=0)]]))
+        cut = np.concatenate([-ns, [ns @ q.mean(axis=0)]])
+        parts = None if lit is None else lit.get(cut.tobytes())
+        if parts is None:
+            parts = _lit_parts(occluders, cut)
+            if lit is not None:
+                lit[cut.tobytes()] = parts
     else:
         directions = (q[1] - q[0])[None]
         extra = np.zeros((0, 3))
@@ -419,6 +428,7 @@ class VolumeStore:
     reach: float
     length_scale: float
     built: dict[tuple[bool, bytes], ShadowVolumes] = dataclasses.field(default_factory=dict)
+    lit: dict[bytes, list[ConvexPolyhedron | None]] = dataclasses.field(default_factory=dict)
 
     @classmethod
     def spanning(cls, occluders: Sequence[ConvexPolyhedron], length_scale: float) -> VolumeStore:
@@ -435,5 +445,6 @@ class VolumeStore:
             return shadow_volumes(vertices, occluders, reach=reach, length_scale=length_scale, planar=planar)
         key = (bool(planar), np.asarray(vertices, dtype=np.float64).tobytes())
         if key not in self.built:
-            self.built[key] = shadow_volumes(vertices, occluders, reach=self.reach, length_scale=length_scale, planar=planar)
+            self.built[key] = shadow_volumes(vertices, occluders, reach=self.reach, length_scale=length_scale, planar=planar,
+                                             lit=self.lit)
         return self.built[key]

@@ -188,6 +188,31 @@ def test_a_volume_store_builds_each_source_once_and_changes_no_value(kind, rng, 
     assert isinstance(light, (PointLight, IESPointLight)) or len(built) > before
 
 
+def test_sources_in_one_plane_clip_the_solids_across_it_once(rng, monkeypatch):
+    """Two ceiling panels in one plane and a column through it: the store clips the column to the
+    panels' lit side once for both (the 2,000 m^2 floor's 112 panels clipped its cores and columns
+    112 times), and each panel's light is the one it gives alone."""
+    from nishita_jax.geometry import ConvexPolyhedron
+
+    clips = []
+    real = ConvexPolyhedron.clipped
+    monkeypatch.setattr(ConvexPolyhedron, "clipped", lambda self, cut: clips.append(1) or real(self, cut))
+    column = box_polyhedron([2.0, 2.0, 0.0], [2.3, 2.3, 3.0])  # floor to ceiling: across the panels' plane
+    desk = box_polyhedron([0.6, 0.6, 0.0], [1.6, 1.2, 0.72])
+    panels = [AreaLight(vertices=np.array([[x, 1.0, 2.8], [x, 1.6, 2.8], [x + 0.6, 1.6, 2.8], [x + 0.6, 1.0, 2.8]]), luminance=2000.0)
+              for x in (0.8, 2.6)]
+    p, n = _receivers(rng, 200)
+    store = VolumeStore.spanning((column, desk), SCALE)
+    shared = [light.shadowed(p, n, light.illuminance(p, n), occluders=(column, desk), owner=np.full(len(p), -1),
+                             length_scale=SCALE, store=store) for light in panels]
+    assert len(clips) == 1 and all(got.illuminance.max() > 0.0 and got.exact.any() for got in shared)
+    for light, got in zip(panels, shared):
+        alone = light.shadowed(p, n, light.illuminance(p, n), occluders=(column, desk), owner=np.full(len(p), -1),
+                               length_scale=SCALE)
+        np.testing.assert_array_equal(got.illuminance, alone.illuminance)
+    assert len(clips) == 3  # without a store, each source clips its own
+
+
 @pytest.mark.parametrize("kind", LIGHTS)
 def test_scene_file_round_trip_gives_an_equal_light(kind):
     light = LIGHTS[kind]
