@@ -152,10 +152,8 @@ def prepare(scene: Scene, *, width: float | None = None, unshadowed_operator: bo
     ``dense_limit=max_memory // 2``); default: the memory free.
     targets: False for a job that reads no sensor or grid (a picture): none
     are computed.  A refined mesh keeps them: they steer the refinement.
-    mesh: `mesh.build_mesh` of this scene at this width, where the caller has
-    built it already (the command line, for the job's estimate): used as it
-    is instead of a second build (the floor's took 4-5 s).  A refined mesh
-    builds its own passes and does not read it.
+    mesh: this scene's `mesh.build_mesh` at this width, built already (the command line's, for the
+    job's estimate: the floor's took 4-5 s), not built again; a refined mesh builds its own passes.
     """
     dtype = check_float(dtype)
     spread = device_mesh(devices)
@@ -208,8 +206,7 @@ def _refined(scene: Scene, coarse: "Prepared", base: float, coarse_width: float,
 def _prepare_on(scene: Scene, width: float, lit: TargetLight, plans: list[FacePlan] | None = None, *, unshadowed_operator: bool = False,
                 dtype: DTypeLike | None = None, warm_start: bool = False, devices: DeviceMesh | None = None, dense_limit: int | None = None,
                 mesh: Mesh | None = None) -> "Prepared":  # long: the stages in order
-    """`prepare` on the mesh of `width` (or of `plans`, `mesh.build_mesh`; or `mesh`, built so already) for the targets
-    of `lit`; the operator's rows over the `devices` mesh."""
+    """`prepare` on the mesh of `width` (of `plans`, `mesh.build_mesh`; or `mesh`) for `lit`'s targets, rows over `devices`."""
     clock = _Clock()
     scale = scene.length_scale
     mesh = build_mesh(scene, width, plans=plans) if mesh is None else mesh
@@ -563,18 +560,16 @@ def error_estimate_of(fine: Float[NDArray, " T"], coarse: Float[NDArray, " T"], 
     The mesh's error falls about as its width (first order, as the
     benchmark rooms' convergence against path-traced references shows), so
     the error at width W is about the change from 2W to W.  Convergence is
-    not monotone point by point (a node moving across an edge), so against
-    the stored references of the benchmark rooms the change alone covers 65-83 %
-    of the points (22 % in the closed room, whose errors are tiny) and the
-    floor alone, a percent of the indirect light, 87-100 %; together
-    98-100 % (README, "Accuracy").  The direct part is exact and adds nothing.
+    not monotone point by point (a node moving across an edge), so against the stored references of
+    the benchmark rooms the change alone covers 65-83 % of the points (22 % in the closed room, whose
+    errors are tiny) and the floor alone, a percent of the indirect light, 87-100 %; together 98-100 %
+    (README, "Accuracy").  The direct part is exact and adds nothing.
     """
     return ERROR_SAFETY * np.abs(np.asarray(fine) - np.asarray(coarse)) + ERROR_FLOOR * np.abs(np.asarray(indirect))
 
 
 def solve_scene(scene: Scene, *, width: float | None = None, dtype: DTypeLike | None = None, warm_start: bool = False,
-                error_estimate: bool | None = None, devices: Devices = None, max_memory: int | None = None,
-                mesh: Mesh | None = None) -> Result:
+                error_estimate: bool | None = None, devices: Devices = None, max_memory: int | None = None, mesh: Mesh | None = None) -> Result:
     """`evaluate` of `prepare` (same options): what ``nishita-jax solve`` runs (with error_estimate=True).
 
     Maintained values where the scene gives maintenance factors, with the
@@ -589,15 +584,13 @@ def solve_scene(scene: Scene, *, width: float | None = None, dtype: DTypeLike | 
 
 
 def render_scene(scene: Scene, *, view: str = "luminance", samples: int | None = None, isolux: bool = False,
-                 devices: Devices = None, max_memory: int | None = None, supersample: str | None = None,
-                 mesh: Mesh | None = None) -> Picture:
+                 devices: Devices = None, max_memory: int | None = None, supersample: str | None = None, mesh: Mesh | None = None) -> Picture:
     """The camera's view (`render.render`, its `supersample`) after a prepare and evaluate; "panels" also solves without
     shadows. devices, max_memory, mesh: as for `prepare`. ``metadata["solve_seconds"]``: the solve's stages (`Result.seconds`)."""
     if scene.camera is None:
         raise SceneError("camera: missing (render needs a [camera] table)")
     # a picture reads no sensor or grid: their direct light and weights are not computed
-    prepared = prepare(scene, unshadowed_operator=(view == "panels"), devices=devices, max_memory=max_memory, targets=False,
-                       mesh=mesh)
+    prepared = prepare(scene, unshadowed_operator=(view == "panels"), devices=devices, max_memory=max_memory, targets=False, mesh=mesh)
     result = evaluate(prepared)
     unshadowed = evaluate(dataclasses.replace(prepared, operator=prepared.operator_unshadowed)).mesh_indirect if view == "panels" else None
     picture = render(scene, prepared.mesh, result.mesh_indirect, view=view, samples=samples, indirect_unshadowed=unshadowed,

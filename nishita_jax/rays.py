@@ -190,8 +190,7 @@ def cast_rays(
     centres, radii = _bounding_spheres(surfaces)
     t = np.full(n, np.inf)
     gf = np.full(n, -1, dtype=np.int64)
-    # never more than _CAST_BLOCK at a time: a picture's 65,536-ray chunks cast 1.5 times slower than
-    # blocks of 16,384 (fresh pages and memory traffic for the rays x solids arrays), same hits
+    # at most _CAST_BLOCK at once: a picture's 65,536-ray chunks cast 1.5x slower (fresh pages), same hits
     chunk = max(1, min(int(chunk), _CAST_BLOCK))
     solid = ~np.array([s.is_room for s in surfaces])
     # relative to the scene's middle, so that far-off coordinates lose no digits in the cull
