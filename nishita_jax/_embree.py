@@ -419,9 +419,9 @@ def _host_exit(frame: Frame, ea: SegmentEnds, eb: SegmentEnds, a: Float[NDArray,
     end is the host's, no other solid's grown mesh is met before it; the rest, from half a
     margin past that exit to the certified end, is asked again (a grown mesh entered in that
     half margin is left again before the certified end, which lies outside all of them: the
-    query meets it there).  A trim fails so where another solid is nearer
-    than the end's grazing way out of its host (a desk face seen from 28 m across a floor):
-    most of the segments the float32 test left to the exact one."""
+    query meets it there).  A trim fails so where another solid is nearer than the end's grazing
+    way out of its host (a desk face seen from 28 m across a floor): most of the segments the
+    float32 test left to the exact one."""
     from_b = clear_a  # the a end is certified: retry from b, else from a
     host = np.where(from_b, eb.host[ib], ea.host[ia])
     d = np.where(from_b[:, None], -seg, seg)
@@ -438,16 +438,4 @@ def _host_exit(frame: Frame, ea: SegmentEnds, eb: SegmentEnds, a: Float[NDArray,
     left = (solid == host[k]) & (lo < span[k])
     k, lo = k[left], lo[left]
     out[k] = ~frame.hits(frame.grown, origin[k] + lo[:, None] * d[k], d[k], span[k] - lo)
-    return out
-    solid, t1 = frame.first_hit(origin[k], d[k], span[k])
-    exit_ = t1 + 0.5 * frame.margin / length[k]
-    k = k[(solid == hosts_of[k]) & (exit_ < span[k])]
-    if not len(k):
-        return out
-    exit_ = (t1 + 0.5 * frame.margin / length[k])[(solid == hosts_of[k]) & (exit_ < span[k])] if False else None
-    solid, t1 = frame.first_hit(origin[k], d[k], span[k])
-    lo = t1 + 0.5 * frame.margin / length[k]
-    # the rest: from that exit to the certified end's trim, on the same line
-    start = origin[k] + lo[:, None] * d[k]
-    out[k] = ~frame.hits(frame.grown, start, d[k], span[k] - lo)
     return out

@@ -113,44 +113,43 @@ def pairs_between(a: Float[NDArray, "n 3"], b: Float[NDArray, "m 3"], r: float
     return tuple(np.concatenate(x) for x in zip(*parts)) if parts else (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
 
 
-def pairs_within(points: Float[NDArray, "n 3"], r: float) -> Int[NDArray, "p 2"]:
-    """(p, 2) pairs i < j of `points` with |x_i - x_j| <= r, sorted (as ``cKDTree.query_pairs``).
+def _unordered(p: Float[NDArray, "n 3"], r: float) -> Iterator[tuple[Int[NDArray, " k"], Int[NDArray, " k"], Float[NDArray, " k"]]]:
+    """(i, j, distance), i < j, of the pairs of `p` within about r (the square against r first, a cheap
+    superset; the caller's own test on the distance decides), block by block, each pair once."""
+    for qi, qj, d2 in _candidates(p, p, r, half=True):
+        near = d2 <= r * r * (1.0 + 1e-12)
+        qi, qj = qi[near], qj[near]
+        yield np.minimum(qi, qj), np.maximum(qi, qj), _distance(p, p, qi, qj)
 
-    Each pair is met once (`_candidates` with half): half the candidates of `pairs_between`."""
+
+def pairs_within(points: Float[NDArray, "n 3"], r: float) -> Int[NDArray, "p 2"]:
+    """(p, 2) pairs i < j of `points` with |x_i - x_j| <= r, sorted (as ``cKDTree.query_pairs``), half the
+    candidates of `pairs_between`."""
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(p) < 2 or not r >= 0.0:
         return np.zeros((0, 2), np.int64)
-    parts = []
-    for qi, qj, d2 in _candidates(p, p, float(r), half=True):
-        near = d2 <= r * r * (1.0 + 1e-12)
-        qi, qj = qi[near], qj[near]
-        keep = _distance(p, p, qi, qj) <= r
-        parts.append((np.minimum(qi[keep], qj[keep]), np.maximum(qi[keep], qj[keep])))
-    i, j = (np.concatenate(x) for x in zip(*parts))
+    kept = [(i[d <= r], j[d <= r]) for i, j, d in _unordered(p, float(r))]
+    i, j = (np.concatenate(x) for x in zip(*kept))
     o = np.lexsort((j, i))
     return np.stack([i[o], j[o]], axis=1)
 
 
 def close_pairs(points: Float[NDArray, "n 3"], size: Float[NDArray, " n"], c: float, *, count_only: bool = False
                 ) -> tuple[Int[NDArray, " m"], Int[NDArray, " m"]] | int:
-    """Ordered pairs (i, j), i != j, with |x_i - x_j| < c max(size_i, size_j): each unordered pair
-    tested once (`_candidates` with half), i's pairs before j's.  count_only: their number, block by
-    block, holding no pair (a job's estimate, before it is refused or run)."""
+    """Ordered pairs (i, j), i != j, with |x_i - x_j| < c max(size_i, size_j), each unordered pair tested
+    once, i's pairs (sorted) before j's.  count_only: their number, block by block, holding no pair (a
+    job's estimate, before it is refused or run)."""
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     size = np.asarray(size, dtype=np.float64).reshape(-1)
     if len(p) < 2:
         return 0 if count_only else (np.zeros(0, np.int64), np.zeros(0, np.int64))
-    r = c * float(size.max())
     rows, cols, total = [], [], 0
-    for qi, qj, d2 in _candidates(p, p, r, half=True):
-        near = d2 <= r * r * (1.0 + 1e-12)
-        qi, qj = qi[near], qj[near]
-        close = _distance(p, p, qi, qj) < c * np.maximum(size[qi], size[qj])
-        qi, qj = qi[close], qj[close]
-        total += 2 * len(qi)
+    for i, j, d in _unordered(p, c * float(size.max())):
+        close = d < c * np.maximum(size[i], size[j])
+        total += 2 * int(np.count_nonzero(close))
         if not count_only:
-            rows.append(np.minimum(qi, qj))
-            cols.append(np.maximum(qi, qj))
+            rows.append(i[close])
+            cols.append(j[close])
     if count_only:
         return total
     a, b = np.concatenate(rows), np.concatenate(cols)
