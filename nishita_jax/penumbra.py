@@ -67,7 +67,7 @@ from ._types import Bool, Float, Int, NDArray
 from .direct import lambert_edge_terms
 from .geometry import ConvexPolyhedron, plane_basis, polygon_normal
 from .shadows import Shadowed, dot_rows, triage
-from .volumes import VolumeStore, cone_planes
+from .volumes import VolumeStore, cone_planes_each
 
 __all__ = ["visible_polygon_illuminance", "polygon_source_shadowed", "CutPolygons"]
 
@@ -245,15 +245,6 @@ def _trace_lines(
     return lines, ~parallel, parallel & (c > tol)
 
 
-def _occluder_lines(
-    p: NDArray, part: ConvexPolyhedron, frame: _Frame, eps: float, tol: float
-) -> tuple[NDArray, NDArray, NDArray]:
-    normals, _, valid = cone_planes(p, part, eps)
-    lines, real, excluded = _trace_lines(normals, p, frame, tol)
-    excluded = (excluded & valid).any(axis=1)
-    return lines, valid & real, excluded
-
-
 def _horizon_source(p: NDArray, n_p: NDArray, vertices: NDArray, frame: _Frame, scale: float,
                     clip: "NDArray | CutPolygons | None" = None) -> _Source:
     """Stage 1: the source clipped to each point's horizon (and to its own planes `clip`,
@@ -280,23 +271,15 @@ def _blocked_region(
 ) -> _HalfPlanes:
     """Stage 2: the region of the source plane that occluder slot[i] (-1: none) hides from point i.
 
-    The slots of all points are filled per occluder kind, then compacted so
-    that every point's constraints come first.
+    The slots of all points are filled per shape of occluder (`volumes.cone_planes_each`), then
+    compacted so that every point's constraints come first.
     """
-    n = len(p)
     eps = TOL.apex_on_face * scale
     tol = TOL.line_snap * scale
-    kinds = [k for k in np.unique(slot) if k >= 0]
-    width = max([len(parts[k].edges) + len(parts[k].faces) for k in kinds] + [1])
-    lines = np.zeros((n, width, 3))
-    valid = np.zeros((n, width), dtype=bool)
-    ok = slot >= 0
-    for k in kinds:
-        rows = np.flatnonzero(slot == k)
-        lk, vk, ex = _occluder_lines(p[rows], parts[k], frame, eps, tol)
-        lines[rows, : lk.shape[1]] = lk
-        valid[rows, : vk.shape[1]] = vk
-        ok[rows] &= ~ex
+    normals, cone = cone_planes_each(p, parts, slot, eps)
+    lines, real, excluded = _trace_lines(normals, p, frame, tol)
+    ok = (slot >= 0) & ~(excluded & cone).any(axis=1)
+    valid = cone & real
     valid &= ok[:, None]
     order = np.argsort(~valid, axis=1, kind="stable")
     keep = max(int(valid.sum(axis=1).max()), 1)

@@ -46,7 +46,7 @@ from ._types import Bool, Float, Int, NDArray
 from .geometry import ConvexPolyhedron, plane_sides, polygon_normal
 from .polytopes import SMALL_POINTS, facet_planes, hull_planes
 
-__all__ = ["ShadowVolumes", "VolumeStore", "cone_planes", "shadow_volumes", "classify_points", "source_reach"]
+__all__ = ["ShadowVolumes", "VolumeStore", "cone_planes", "cone_planes_each", "shadow_volumes", "classify_points", "source_reach"]
 
 
 #: largest truncation factor T of a penumbra volume; beyond it, no penumbra
@@ -121,27 +121,55 @@ def cone_planes(
     return normals[0], offsets[0], valid[0]
 
 
-def _stack_cones(apex: Float[NDArray, "n 3"], st: _Stack, eps: float
+def cone_planes_each(apex: Float[NDArray, "n 3"], solids: Sequence[ConvexPolyhedron | None], which: Int[NDArray, " n"], eps: float
+                     ) -> tuple[Float[NDArray, "n S 3"], Bool[NDArray, "n S"]]:
+    """`cone_planes` of solids[which[i]] from apex[i] for every i (which -1: none), the slots padded to
+    the most any of them has (normals 0, not valid): one product per shape of solid, not a call per
+    solid (a penumbra chunk of the 2,000 m^2 floor met dozens of solids, each for a few points)."""
+    used = np.unique(which[which >= 0])
+    width = max([len(solids[k].edges) + len(solids[k].planes) for k in used] + [1])
+    normals = np.zeros((len(apex), width, 3))
+    valid = np.zeros((len(apex), width), dtype=bool)
+    lookup = np.full(len(solids), -1, np.int64)
+    for st in _Stack.of([solids[k] for k in used]):
+        lookup[used[st.index]] = np.arange(len(st.index))
+        rows = np.flatnonzero(np.isin(which, used[st.index]))
+        nrm, _, val, _ = _stack_cones(apex[rows], st.take(lookup[which[rows]]), eps, paired=True)
+        normals[rows, : nrm.shape[2]] = nrm[0]
+        valid[rows, : nrm.shape[2]] = val[0]
+    return normals, valid
+
+
+def _stack_cones(apex: Float[NDArray, "n 3"], st: _Stack, eps: float, *, paired: bool = False
                  ) -> tuple[Float[NDArray, "B n S 3"], Float[NDArray, "B n S"], Bool[NDArray, "B n S"], Bool[NDArray, "B n F"]]:
-    """`cone_planes` of every solid of a stack, and which faces lie in front of each apex."""
+    """`cone_planes` of every solid of a stack from every apex, and which faces lie in front of each
+    apex; paired (as many solids as apexes): apex i with solid i only, as a stack of one (B = 1).
+    The same arithmetic either way, element by element."""
     nf = st.planes[..., :3]
-    f = np.einsum("nc,bfc->bnf", apex, nf) + st.planes[:, None, :, 3]
+    va, vb = st.edge_ends()
+    if paired:  # one solid per apex, as a stack of one: (1, n, ...)
+        front_rows = np.arange(len(apex))[:, None]
+        f = np.einsum("nc,nfc->nf", apex, nf)[None] + st.planes[None, :, :, 3]
+        sil = (f[0][front_rows, st.edge_faces[..., 0]] > eps) != (f[0][front_rows, st.edge_faces[..., 1]] > eps)
+        sil, va, vb, centre = sil[None], va[None], vb[None], st.vertices.mean(axis=1)[None]
+    else:
+        f = np.einsum("nc,bfc->bnf", apex, nf) + st.planes[:, None, :, 3]
+        at = np.arange(len(st.index))[:, None]
+        sil = np.swapaxes((f[at, :, st.edge_faces[..., 0]] > eps) != (f[at, :, st.edge_faces[..., 1]] > eps), 1, 2)
+        va, vb, centre = va[:, None], vb[:, None], st.vertices.mean(axis=1)[:, None, :]
     front = f > eps
     on = np.abs(f) <= eps
-    at = np.arange(len(st.index))[:, None]
-    sil = front[at, :, st.edge_faces[..., 0]] != front[at, :, st.edge_faces[..., 1]]  # (B, E, n)
-    sil = np.swapaxes(sil, 1, 2)
-    va, vb = st.edge_ends()
     # a front face lies more than eps from the apex, so a silhouette edge does
     # too and the cross product keeps its digits
-    w = np.cross((vb - va)[:, None, :, :], apex[None, :, None, :] - va[:, None, :, :])
+    w = np.cross(vb - va, apex[None, :, None, :] - va)
     ln = np.sqrt(np.einsum("bnec,bnec->bne", w, w))
     ok = sil & (ln > 0.0)
     w = w / np.where(ok, ln, 1.0)[..., None]
-    inward = np.einsum("bnec,bnc->bne", w, st.vertices.mean(axis=1)[:, None, :] - apex[None])
+    inward = np.einsum("bnec,bnc->bne", w, centre - apex[None])
     w = np.where((inward > 0.0)[..., None], -w, w)
     tangent = on & ~front.any(axis=2, keepdims=True)
-    normals = np.concatenate([w, np.broadcast_to(nf[:, None], (len(st.index), len(apex)) + nf.shape[1:])], axis=2)
+    faces = nf[None] if paired else np.broadcast_to(nf[:, None], (len(st.index), len(apex)) + nf.shape[1:])
+    normals = np.concatenate([w, faces], axis=2)
     offsets = -np.einsum("bnsc,nc->bns", normals, apex)
     return normals, offsets, np.concatenate([ok, tangent], axis=2), front
 

@@ -865,3 +865,31 @@ def test_inclusion_exclusion_with_points_whose_source_is_empty(rng):
     assert len(lit) >= 5 and np.any(ref[lit] < 0.99 * free[lit])  # penumbrae among them
     np.testing.assert_allclose(e, ref, rtol=1e-9, atol=1e-12 * ref.max())
     assert P.INCLUSION_MAX >= len(solids)  # the path under test
+
+
+def test_cones_of_many_solids_at_once_are_each_solids_own():
+    """`cone_planes_each` (one product per shape of solid, each point with its own solid) gives, row
+    by row, the planes and slots `cone_planes` gives for that point and solid alone, for boxes,
+    hulls of another shape, points on a face (the tangent cone) and rows with no solid."""
+    from nishita_jax.volumes import cone_planes, cone_planes_each
+
+    rng = np.random.default_rng(11)
+    solids = [box_polyhedron([0, 0, 0], [1, 1, 1]), box_polyhedron([2, 0, 0], [2.5, 3, 0.7]),
+              hull_polyhedron(rng.normal(size=(12, 3)) + [0, 4, 0]), None, hull_polyhedron(rng.normal(size=(9, 3)) + [4, 4, 1])]
+    apex = rng.normal(size=(60, 3)) * 3 + [1, 1, 1]
+    apex[:4] = [[0.5, 0.5, 1.0], [0.2, 0.7, 0.0], [2.25, 1.0, 0.7], [1.0, 1.0, 1.0]]  # on faces and on an edge
+    which = rng.integers(-1, len(solids), len(apex))
+    which[which == 3] = -1
+    which[:4] = [0, 0, 1, 0]
+    eps = 1e-9
+    normals, valid = cone_planes_each(apex, solids, which, eps)
+    assert valid[which < 0].sum() == 0 and not normals[which < 0].any()
+    for i, k in enumerate(which):
+        if k < 0:
+            continue
+        own, _, ok = cone_planes(apex[i : i + 1], solids[k], eps)
+        s = own.shape[1]
+        np.testing.assert_array_equal(normals[i, :s], own[0])
+        np.testing.assert_array_equal(valid[i, :s], ok[0])
+        assert not valid[i, s:].any()
+    assert valid[:4].any(axis=1).all()
