@@ -170,8 +170,8 @@ def scene_job(scene: Scene, targets: Targets | None, mesh: Mesh | None, command:
 
 @functools.lru_cache(maxsize=1)
 def _near_pairs(mesh: Mesh) -> int:
-    """The ordered mesh pairs the exact near field takes (`neighbours.close_pairs`, counted; a mesh hashes by identity: the command
-    line estimates its jobs twice on one mesh, before and after building the targets)."""
+    """How many ordered mesh pairs the exact near field takes (`neighbours.close_pairs`; a mesh hashes by
+    identity: the command line estimates its jobs twice on one mesh, before and after building the targets)."""
     return close_pairs(mesh_positions(mesh), mesh.cell_size, NEAR_FIELD_CELLS, count_only=True)
 
 

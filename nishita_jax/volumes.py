@@ -148,17 +148,19 @@ def _stack_cones(apex: Float[NDArray, "n 3"], st: _Stack, eps: float, *, paired:
     nf = st.planes[..., :3]
     va, vb = st.edge_ends()
     if paired:  # one solid per apex, as a stack of one: (1, n, ...)
-        front_rows = np.arange(len(apex))[:, None]
         f = np.einsum("nc,nfc->nf", apex, nf)[None] + st.planes[None, :, :, 3]
-        sil = (f[0][front_rows, st.edge_faces[..., 0]] > eps) != (f[0][front_rows, st.edge_faces[..., 1]] > eps)
-        sil, va, vb, centre = sil[None], va[None], vb[None], st.vertices.mean(axis=1)[None]
     else:
         f = np.einsum("nc,bfc->bnf", apex, nf) + st.planes[:, None, :, 3]
-        at = np.arange(len(st.index))[:, None]
-        sil = np.swapaxes((f[at, :, st.edge_faces[..., 0]] > eps) != (f[at, :, st.edge_faces[..., 1]] > eps), 1, 2)
-        va, vb, centre = va[:, None], vb[:, None], st.vertices.mean(axis=1)[:, None, :]
     front = f > eps
     on = np.abs(f) <= eps
+    if paired:
+        rows = np.arange(len(apex))[:, None]
+        sil = (front[0][rows, st.edge_faces[..., 0]] != front[0][rows, st.edge_faces[..., 1]])[None]  # (1, n, E)
+        va, vb, centre = va[None], vb[None], st.vertices.mean(axis=1)[None]
+    else:
+        at = np.arange(len(st.index))[:, None]
+        sil = np.swapaxes(front[at, :, st.edge_faces[..., 0]] != front[at, :, st.edge_faces[..., 1]], 1, 2)  # (B, n, E)
+        va, vb, centre = va[:, None], vb[:, None], st.vertices.mean(axis=1)[:, None, :]
     # a front face lies more than eps from the apex, so a silhouette edge does
     # too and the cross product keeps its digits
     w = np.cross(vb - va, apex[None, :, None, :] - va)
