@@ -12,9 +12,11 @@ Two methods, each an immutable `equinox.Module` whose fields are its options:
   Only three vectors live at a time (§3.3), and the operator may recompute G
   in tiles at every bounce.  `bounces=None` ("auto") stops after bounce k when
   what it adds together with the geometric estimate of every later bounce,
-  |E_k| / (1 - q), q = |E_k| / |E_{k-1}| (max norms), is below `rtol` times
-  the running total; a plain "|E_k| < rtol |E|" would stop a slow series
-  (rho near 1) far from its sum.
+  E_k / (1 - q), q = |E_k| / |E_{k-1}| (max norms), is below `rtol` times
+  the running total at every point (points darker than 1e-6 of the brightest
+  held to that floor); a plain "|E_k| < rtol |E|" would stop a slow series
+  (rho near 1) far from its sum, and one max norm for the total would let the
+  brightest point (a hot spot under a lamp) set the tolerance of the dim ones.
 * `LinearSolve()` solves (I - G diag(rho)) E = E0 (eqs. 4-5) in one go:
   `solve_linear` dispatches on the operator's class, LU (lineax) for a
   `DenseFormFactors` (on one device or its rows over several, `devices`),
@@ -161,6 +163,8 @@ class InterreflectionSolution(eqx.Module):
 
 # the number of bounces in a row that may grow before "auto" calls it diverging
 _PATIENCE = 20
+# "auto" holds every point to rtol of its own total, but none darker than this share of the brightest
+_DARK = 1e-6
 
 
 def _max_norm(x: Array) -> Array:
@@ -210,7 +214,10 @@ def _series(
         result = RESULTS.where(finite, RESULTS.successful, RESULTS.nonfinite)
         if auto:
             q = jnp.where(a_prev > 0, a / jnp.where(a_prev > 0, a_prev, 1.0), 0.0)
-            converged = (a == 0) | ((q < 1) & (a <= method.rtol * s * (1 - q)))
+            # each point against its own total: against the brightest one, a lamp's hot
+            # spot on the ceiling stopped the series after 4 bounces, 3 % of the flux short
+            worst = _max_norm(e / jnp.maximum(jnp.abs(total), _DARK * s))
+            converged = (a == 0) | ((q < 1) & (worst <= method.rtol * (1 - q)))
             streak = jnp.where(q >= 1, streak + 1, 0)
             diverging = streak >= _PATIENCE
             result = RESULTS.where(diverging & finite, RESULTS.diverging, result)

@@ -52,14 +52,16 @@ def clean(prepared):
 def test_the_warm_started_fit_lands_closer_to_the_converged_sums_truth_than_the_cold_one(prepared):
     # readings from the linear solve (the converged sum of the bounces): a fit on the series
     # (rtol 1e-3) can only come within its truncation; the warm start's guess plus the bounces
-    # of its residual come 15x closer than the cold series (measured: 9e-5 against 1.4e-3)
+    # of its residual come closer than the cold series (measured: 2.0e-5 against 4.9e-5; 1.4e-3
+    # for the cold one while "auto" held the bounces to the brightest point's total, not each
+    # point's own)
     converged = pipeline.evaluate(prepared, FIT_ROOM_TRUTH, method=LinearSolve()).sensor_total
     cold = pipeline.prepare(prepared.scene)
     assert prepared.basis is not None and cold.basis is None
     warm_err = max(abs(F.fit(prepared, free=FREE, measured=converged).reflectance[m] - FIT_ROOM_TRUTH[m]) for m in FREE)
     cold_err = max(abs(F.fit(cold, free=FREE, measured=converged).reflectance[m] - FIT_ROOM_TRUTH[m]) for m in FREE)
-    assert warm_err < 3e-4
-    assert warm_err < 0.25 * cold_err, (warm_err, cold_err)
+    assert warm_err < 1e-4 and cold_err < 3e-4, (warm_err, cold_err)
+    assert warm_err < 0.7 * cold_err, (warm_err, cold_err)
 
 
 @pytest.mark.parametrize("solver", F.SOLVERS)

@@ -89,7 +89,7 @@ def test_series_equals_linear_solve(room):
 
 
 def test_auto_stopping_rule(room):
-    """The stop is where |E_k| / (1 - q) first falls below rtol |E| (written out here)."""
+    """The stop is where E_k / (1 - q) first falls below rtol E at every point (written out here)."""
     m, dense, _, rho, e0 = room
     G = np.asarray(dense.matrix)
     exact = np.linalg.solve(np.eye(len(rho)) - G * rho[None, :], e0)
@@ -102,12 +102,31 @@ def test_auto_stopping_rule(room):
             a = np.abs(e).max()
             q = a / prev
             prev = a
-            if q < 1 and a <= rtol * np.abs(total).max() * (1 - q):
+            worst = np.max(np.abs(e) / np.maximum(np.abs(total), 1e-6 * np.abs(total).max()))
+            if q < 1 and worst <= rtol * (1 - q):
                 break
         sol = solve_interreflection(dense, rho, e0, method=Series(rtol=rtol))
         assert int(sol.bounces_used) == k
         np.testing.assert_allclose(np.asarray(sol.total), total, rtol=1e-12)
-        assert np.abs(np.asarray(sol.total) - exact).max() <= 1.5 * rtol * np.abs(exact).max()
+        assert np.max(np.abs(np.asarray(sol.total) - exact) / exact) <= 1.5 * rtol
+
+
+def test_auto_holds_dim_points_beside_a_hot_spot(room):
+    """A hot spot a thousand times the room's light sets no tolerance for the rest.
+
+    Regression: "auto" compared each bounce with the brightest point's total,
+    so a lamp 1 cm under the ceiling (its spot 9,400 lux, the room 10-50 lux)
+    stopped the series after 4 bounces, every other point 3-8 % low and 3 % of
+    the flux unaccounted for.
+    """
+    m, dense, _, rho, e0 = room
+    G = np.asarray(dense.matrix)
+    hot = e0.copy()
+    hot[np.argmax(e0)] *= 1e4
+    exact = np.linalg.solve(np.eye(len(rho)) - G * rho[None, :], hot)
+    sol = solve_interreflection(dense, rho, hot, method=Series(rtol=1e-3))
+    assert result_name(sol.result) == "successful"
+    assert np.max(np.abs(np.asarray(sol.total) - exact) / exact) <= 1.5e-3
 
 
 def test_reflectance_near_one(room):
