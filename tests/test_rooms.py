@@ -46,6 +46,11 @@ def test_the_room_has_what_it_promises(name, tmp_path):
     if name == "open-plan":
         assert hi[0] - lo[0] > 10.0 and len(scene.lights) == 12 and len(kinds) == 3
         assert "partition" in names
+    elif name == "office-uplit":
+        # lit mostly by the ceiling: panels emitting up, one of them 5 cm off a wall, a tube 15 cm under it
+        up = [light for light in scene.lights if isinstance(light, AreaLight) and light.normal[2] > 0.99]
+        assert len(up) == 3 and any(min(np.asarray(light.vertices)[:, 0]) <= 0.05 + 1e-12 for light in up)
+        assert any(isinstance(light, LinearLight) for light in scene.lights)
     else:
         assert 4 <= len(scene.lights) - (name == "office-day") <= 6 and "shelf board" in names
 

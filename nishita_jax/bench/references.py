@@ -51,7 +51,7 @@ __all__ = ["REFERENCE_ROOMS", "SPP_PER_SEED", "SEEDS", "Reference", "reference_s
            "load_reference", "make_reference", "extend_reference", "write_reference", "relative_stderr", "summary_row", "suite_references"]
 
 #: the rooms without a closed form that get a stored reference
-REFERENCE_ROOMS = ("office-night", "office-day", "open-plan", "computer-room", "computer-room-day", "closed-room")
+REFERENCE_ROOMS = ("office-night", "office-day", "open-plan", "office-uplit", "computer-room", "computer-room-day", "closed-room")
 #: paths per point in one seed's run (see the module docstring for why not more)
 SPP_PER_SEED = 2**18
 #: seeds per reference by default: 16 x 2^18 = 2^22 paths per point

@@ -30,10 +30,11 @@ from .builders import toml_value
 __all__ = ["ROOM_NAMES", "floor_dict", "room_dict", "room_text", "main"]
 
 #: the rooms this module builds, in the order they are written
-ROOM_NAMES = ("office-night", "office-day", "open-plan")
+ROOM_NAMES = ("office-night", "office-day", "open-plan", "office-uplit")
 
 _OFFICE_SIZE = (6.0, 4.5, 2.8)
 _OPEN_SIZE = (14.0, 9.0, 3.0)
+_UPLIT_SIZE = (7.2, 5.4, 3.0)
 _SLAB = 0.04  # desk top thickness
 _PANEL = 0.03  # desk side panels, modesty panels and partitions
 _TOP = 0.74  # desk top height
@@ -61,6 +62,11 @@ def _sensor(name: str, position: Sequence[float], normal: Sequence[float]) -> di
 def _area(x0: float, y0: float, x1: float, y1: float, z: float, luminance: float) -> dict:
     """A horizontal panel emitting down (counter-clockwise seen from below)."""
     return {"type": "area", "vertices": [[x0, y0, z], [x0, y1, z], [x1, y1, z], [x1, y0, z]], "luminance": float(luminance)}
+
+
+def _up(x0: float, y0: float, x1: float, y1: float, z: float, luminance: float) -> dict:
+    """A horizontal panel emitting up, at the ceiling (counter-clockwise seen from above)."""
+    return {"type": "area", "vertices": [[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]], "luminance": float(luminance)}
 
 
 def _ceiling_corners(size: Sequence[float], inset: float) -> list[dict]:
@@ -228,6 +234,58 @@ def floor_dict() -> dict:
             "solid": solids, "light": [dict(l, vertices=[[float(v) for v in p] for p in l["vertices"]]) for l in lights], "sensor": sensors}
 
 
+def _uplit() -> dict:  # long: the room is data, written out piece by piece
+    """An office lit mostly by its ceiling: pendants that light up and down, a wall uplighter, a cove."""
+    sx, sy, sz = _UPLIT_SIZE
+    solids = _desk("desk-1", 1.6, 1.0, 3.2, 1.8, True) + _desk("desk-2", 4.0, 1.0, 5.6, 1.8, True)
+    solids += [_box("cabinet", (sx - 0.45, 3.0, 0.0), (sx, 4.6, 2.6), "cabinet"),  # 0.4 m under the ceiling
+               _box("column", (3.4, 3.6, 0.0), (3.75, 3.95, sz), "column")]
+    lights = []
+    for x in (2.4, 4.8):
+        # each pendant 0.7 m under the ceiling: a panel down, and one up whose spot on the ceiling is the
+        # brightest thing in the room
+        lights += [_area(x - 0.6, 1.25, x + 0.6, 1.55, 2.3, 1200.0), _up(x - 0.6, 1.25, x + 0.6, 1.55, 2.32, 3000.0)]
+    lights += [_up(0.05, 2.5, 0.25, 3.1, 1.9, 4000.0),  # the wall uplighter, 5 cm off the west wall
+               {"type": "linear", "start": [0.5, sy - 0.15, sz - 0.15], "end": [6.2, sy - 0.15, sz - 0.15], "intensity": 80.0}]
+    sensors = []
+    for k, x0 in ((1, 1.6), (2, 4.0)):
+        xc = x0 + 0.8
+        sensors += [_sensor(f"desk-{k} top centre", (xc, 1.4, _TOP), (0, 0, 1)),
+                    _sensor(f"desk-{k} top front edge", (x0 + 0.3, 1.05, _TOP), (0, 0, 1)),
+                    _sensor(f"desk-{k} knee-space floor", (xc, 1.45, 0.0), (0, 0, 1)),
+                    _sensor(f"desk-{k} top underside", (xc, 1.3, _TOP - _SLAB), (0, 0, -1)),
+                    _sensor(f"ceiling above pendant {k}", (xc, 1.4, sz), (0, 0, -1)),
+                    _sensor(f"ceiling beside pendant {k}", (xc, 2.4, sz), (0, 0, -1))]
+    sensors += [_sensor("ceiling between the pendants", (3.6, 1.4, sz), (0, 0, -1)),
+                _sensor("ceiling above the uplighter", (0.15, 2.8, sz), (0, 0, -1)),
+                _sensor("ceiling 0.6 m from the uplighter", (0.75, 2.8, sz), (0, 0, -1)),
+                _sensor("west wall above the uplighter", (0.0, 2.8, 2.4), (1, 0, 0)),
+                _sensor("west wall below the uplighter", (0.0, 2.8, 1.5), (1, 0, 0)),
+                _sensor("west wall beside the uplighter", (0.0, 3.6, 2.0), (1, 0, 0)),
+                _sensor("ceiling over the cove", (3.6, sy - 0.1, sz), (0, 0, -1)),
+                _sensor("north wall under the cove", (3.6, sy, 2.4), (0, -1, 0)),
+                _sensor("north wall 1.2 m", (1.0, sy, 1.2), (0, -1, 0)),
+                _sensor("cabinet top", (sx - 0.2, 3.8, 2.6), (0, 0, 1)),
+                _sensor("ceiling over the cabinet", (sx - 0.2, 3.8, sz), (0, 0, -1)),
+                _sensor("east wall over the cabinet", (sx, 3.8, 2.8), (-1, 0, 0)),
+                _sensor("cabinet front", (sx - 0.45, 3.8, 1.3), (-1, 0, 0)),
+                _sensor("floor by the cabinet", (sx - 0.6, 3.8, 0.0), (0, 0, 1)),
+                _sensor("south wall 1.5 m", (3.6, 0.0, 1.5), (0, 1, 0)),
+                _sensor("east wall 1.5 m", (sx, 1.5, 1.5), (-1, 0, 0)),
+                _sensor("ceiling centre", (3.0, 3.0, sz), (0, 0, -1)),
+                _sensor("floor centre", (3.0, 3.0, 0.0), (0, 0, 1)),
+                _sensor("floor, south-west corner", (0.1, 0.1, 0.0), (0, 0, 1))]
+    sensors += [_sensor(f"column {tag}", p, n) for tag, p, n in
+                (("south face", (3.575, 3.6, 1.5), (0, -1, 0)), ("east face", (3.75, 3.775, 1.5), (1, 0, 0)),
+                 ("head, ceiling", (3.8, 3.775, sz), (0, 0, -1)))]
+    sensors += _ceiling_corners(_UPLIT_SIZE, 0.15)
+    grid = {"name": "workplane", "origin": [0.6, 0.5, 0.8], "u": [6.0, 0.0, 0.0], "v": [0.0, 4.4, 0.0], "nu": 6, "nv": 4}
+    materials = {"wall": 0.6, "floor": 0.25, "ceiling": 0.85, "desk": 0.45, "cabinet": 0.5, "column": 0.55}
+    return {"name": "uplit office", "materials": materials,
+            "room": {"min": [0.0, 0.0, 0.0], "max": list(_UPLIT_SIZE), "material": "wall", "faces": {"z-": "floor", "z+": "ceiling"}},
+            "solid": solids, "light": lights, "sensor": sensors, "grid": [grid]}
+
+
 _HEADERS = {
     "office-night": ("A furnished office, 6 m x 4.5 m x 2.8 m, at night: two desks with knee spaces (a top slab",
                      "on two side panels and a raised modesty panel), an open bookshelf against the north wall,",
@@ -242,6 +300,11 @@ _HEADERS = {
                   "sources of three kinds: six ceiling panels, four tubes (one a wall-washer 0.25 m from the",
                   "west wall) and two point sources.  A benchmark room (nishita_jax/examples/rooms.py writes",
                   "this file): its sensors are in the places that are hard for a mesh."),
+    "office-uplit": ("An office, 7.2 m x 5.4 m x 3 m, lit mostly by its ceiling: two pendants 0.7 m under it that",
+                     "light both down and up, a wall uplighter 5 cm off the west wall and a cove tube along the",
+                     "north wall; two desks with knee spaces, a tall cabinet 0.4 m under the ceiling and a column.",
+                     "The spots on the ceiling are ten times the room's light.  A benchmark room",
+                     "(nishita_jax/examples/rooms.py writes this file)."),
 }
 
 
@@ -253,6 +316,8 @@ def room_dict(name: str) -> dict:
         return _office(day=True)
     if name == "open-plan":
         return _open_plan()
+    if name == "office-uplit":
+        return _uplit()
     raise UsageError(f"no benchmark room '{name}' (available: {', '.join(ROOM_NAMES)})")
 
 
