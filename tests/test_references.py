@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -118,3 +119,66 @@ def test_a_fresh_short_run_agrees_with_the_stored_reference(tmp_path):
     # and a reference written and read back is the same
     back = load_reference("closed-room", path=write_reference(more, str(tmp_path / "r.json")), check=False)
     assert np.array_equal(back.per_seed, more.per_seed) and back.seeds == more.seeds
+
+
+def test_the_direct_light_checks_quadrature_agrees_with_the_exact_direct_light():
+    """tools/reference_direct.py's quadrature (point, tube and panel, shadowed by a box) is the exact direct light."""
+    import importlib.util
+    import pathlib
+
+    from nishita_jax.scenefile import loads_scene
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "tools" / "reference_direct.py"
+    spec = importlib.util.spec_from_file_location("reference_direct", path)
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    scene = loads_scene("""
+[materials]
+wall = 0.5
+[room]
+min = [0, 0, 0]
+max = [4, 3, 2.5]
+material = "wall"
+[[solid]]
+min = [1.0, 1.0, 0.0]
+max = [1.6, 1.8, 0.9]
+material = "wall"
+[[light]]
+type = "point"
+position = [2.0, 1.5, 2.2]
+intensity = 300
+[[light]]
+type = "linear"
+start = [0.3, 0.5, 2.3]
+end = [0.3, 2.5, 2.3]
+intensity = 100
+[[light]]
+type = "area"
+vertices = [[2.5, 1.0, 2.45], [2.5, 2.0, 2.45], [3.1, 2.0, 2.45], [3.1, 1.0, 2.45]]
+luminance = 2000
+[[sensor]]
+name = "penumbra of the box"
+position = [1.9, 1.9, 0.0]
+normal = [0, 0, 1]
+[[sensor]]
+name = "the wall under the tube, seen along it"
+position = [0.0, 2.8, 2.0]
+normal = [1, 0, 0]
+[[sensor]]
+name = "the box's top"
+position = [1.3, 1.4, 0.9]
+normal = [0, 0, 1]
+""")
+    targets = scene_targets(scene)
+    quad = tool.direct_by_quadrature(scene, targets.points, targets.normals, samples=1 << 14)
+    exact = _exact_direct(scene)
+    np.testing.assert_allclose(quad, exact, rtol=2e-3)
+    # the first point sees part of the tube past the box: without the box it would read more
+    open_room = dataclasses.replace(scene, solids=())
+    assert tool.direct_by_quadrature(open_room, targets.points[:1], targets.normals[:1], samples=1 << 14)[0] > 1.03 * exact[0] > 0
+
+
+def _exact_direct(scene):
+    from nishita_jax.sensors import target_light
+
+    return np.asarray(target_light(scene, read=True).direct.total)
