@@ -21,10 +21,13 @@ from nishita_jax.bench.references import (
     reference_path,
     reference_scene,
     scene_hash,
+    with_direct,
     write_reference,
 )
+from nishita_jax.bench.quadrature import direct_by_quadrature
 from nishita_jax.errors import ArgumentError, UsageError
 from nishita_jax.examples.builders import closed_room_scene
+from nishita_jax.scenefile import loads_scene
 from nishita_jax.sensors import scene_targets
 
 
@@ -108,7 +111,7 @@ def test_a_fresh_short_run_agrees_with_the_stored_reference(tmp_path):
     """Independent seeds (1000+) at a few hundred paths: within their joint standard error of the stored mean."""
     pytest.importorskip("mitsuba")
     stored = load_reference("closed-room")
-    fresh = make_reference("closed-room", str(tmp_path), seeds=4, spp=512, first_seed=1000)
+    fresh = make_reference("closed-room", str(tmp_path), seeds=4, spp=512, first_seed=1000, direct=False)
     assert fresh.names == stored.names and fresh.seeds == (1000, 1001, 1002, 1003)
     z = (fresh.mean - stored.mean) / np.hypot(fresh.stderr, stored.stderr)
     assert np.all(np.isfinite(z)) and np.median(np.abs(z)) < 2.0
@@ -119,19 +122,37 @@ def test_a_fresh_short_run_agrees_with_the_stored_reference(tmp_path):
     # and a reference written and read back is the same
     back = load_reference("closed-room", path=write_reference(more, str(tmp_path / "r.json")), check=False)
     assert np.array_equal(back.per_seed, more.per_seed) and back.seeds == more.seeds
+    # a direct part: Mitsuba's total less its run at reflectance 0 plus the quadrature, which agree here
+    # (a point source, no tube) within the short run's noise; it survives a round trip and an extension
+    direct = with_direct(more, str(tmp_path), seeds=3, spp=256, samples=1024)
+    assert direct.direct_per_seed.shape == (3, len(more.names)) and direct.direct_spp == 256
+    d_mean = direct.direct_per_seed.mean(0)
+    assert np.allclose(direct.mean, more.per_seed.mean(0) - d_mean + direct.direct_exact, rtol=1e-12)
+    assert np.all(direct.stderr >= more.stderr)
+    # (a point source's direct light is one shadow ray in Mitsuba: no noise; its card stands 1e-4 off the point)
+    se = direct.direct_per_seed.std(0, ddof=1) / np.sqrt(3)
+    assert np.all(direct.direct_exact > 0)
+    assert np.all(np.abs(d_mean - direct.direct_exact) <= 3e-4 * direct.direct_exact + 4.0 * se)
+    again = load_reference("closed-room", path=write_reference(direct, str(tmp_path / "d.json")), check=False)
+    assert np.array_equal(again.direct_exact, direct.direct_exact) and np.array_equal(again.mean, direct.mean)
+    longer = extend_reference(direct, str(tmp_path), 7)
+    assert np.array_equal(longer.direct_exact, direct.direct_exact) and len(longer.seeds) == 7
 
 
-def test_the_direct_light_checks_quadrature_agrees_with_the_exact_direct_light():
-    """tools/reference_direct.py's quadrature (point, tube and panel, shadowed by a box) is the exact direct light."""
-    import importlib.util
-    import pathlib
+def test_a_broken_direct_part_is_refused(tmp_path):
+    with open(reference_path("closed-room")) as fh:
+        d = json.load(fh)
+    d["direct_per_seed"] = [[1.0] * len(d["names"])]  # one seed: no standard error
+    d["direct_exact"] = [1.0] * len(d["names"])
+    path = str(tmp_path / "broken.json")
+    with open(path, "w") as fh:
+        json.dump(d, fh)
+    with pytest.raises(UsageError, match="direct part"):
+        load_reference("closed-room", path=path, check=False)
 
-    from nishita_jax.scenefile import loads_scene
 
-    path = pathlib.Path(__file__).resolve().parents[1] / "tools" / "reference_direct.py"
-    spec = importlib.util.spec_from_file_location("reference_direct", path)
-    tool = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tool)
+def test_the_references_quadrature_agrees_with_the_exact_direct_light():
+    """The references' quadrature (point, tube and panel, shadowed by a box) is the exact direct light."""
     scene = loads_scene("""
 [materials]
 wall = 0.5
@@ -170,12 +191,12 @@ position = [1.3, 1.4, 0.9]
 normal = [0, 0, 1]
 """)
     targets = scene_targets(scene)
-    quad = tool.direct_by_quadrature(scene, targets.points, targets.normals, samples=1 << 14)
+    quad = direct_by_quadrature(scene, targets.points, targets.normals, samples=1 << 14)
     exact = _exact_direct(scene)
     np.testing.assert_allclose(quad, exact, rtol=2e-3)
     # the first point sees part of the tube past the box: without the box it would read more
     open_room = dataclasses.replace(scene, solids=())
-    assert tool.direct_by_quadrature(open_room, targets.points[:1], targets.normals[:1], samples=1 << 14)[0] > 1.03 * exact[0] > 0
+    assert direct_by_quadrature(open_room, targets.points[:1], targets.normals[:1], samples=1 << 14)[0] > 1.03 * exact[0] > 0
 
 
 def _exact_direct(scene):

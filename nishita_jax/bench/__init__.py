@@ -109,7 +109,9 @@ Workloads (the targets of the issue are checked on these)
 (`references`), checked against their scenes (a reference whose exported
 scene has changed is refused as stale) and summarised; with
 ``--regenerate [--room NAME] [--seeds N] [--spp N]`` path-traced again,
-with ``--extend --seeds N`` given more seeds up to N.
+with ``--extend --seeds N`` given more seeds up to N, with ``--direct``
+their direct part made again (Mitsuba at reflectance 0 and the direct light
+by quadrature, `quadrature`: the reference's direct light is the latter's).
 ``accuracy``: nishita-jax at its default settings (and ``--width W``, repeated
 for a ladder) on every room with a stored reference: RMS and worst relative
 error of sensor and grid totals, the reference's standard error beside,
@@ -236,6 +238,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--width", type=float, action="append", help="accuracy: also this mesh width, m (repeat for a ladder)")
     p.add_argument("--regenerate", action="store_true", help="references: path-trace the stored references again (long)")
     p.add_argument("--extend", action="store_true", help="references: add seeds to the stored references, up to --seeds in all")
+    p.add_argument("--direct", action="store_true", help="references: make the stored references' direct part again "
+                   "(Mitsuba at reflectance 0, and the direct light by quadrature)")
     p.add_argument("--seeds", type=int, help="references --regenerate: independent seeds per room (default 16)")
     p.add_argument("--spp", type=int, help="references --regenerate: paths per point per seed (default 2^18)")
     args = p.parse_args(argv)
@@ -246,7 +250,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.quick and ({"w2", "w3"} & set(suites)):
         p.error("--quick leaves out W2 and W3 (they need minutes)")
     bench = Bench(out=os.path.abspath(args.out), quick=args.quick,
-                  options={"rooms": args.room, "regenerate": args.regenerate, "extend": args.extend, "seeds": args.seeds, "spp": args.spp,
+                  options={"rooms": args.room, "regenerate": args.regenerate, "extend": args.extend, "direct": args.direct, "seeds": args.seeds, "spp": args.spp,
                            "widths": args.width})
     started = datetime.datetime.now().isoformat(timespec="seconds")
     load_before = load_average()

@@ -23,6 +23,15 @@ Each seed's run renders ``spp`` paths per point (2^18 by default) and the
 seeds are averaged here in float64: Mitsuba sums a pixel's samples in
 float32, which reads 0.4 % high at 2^20 samples in one pixel (the peers
 suite measured it on the integrating sphere).
+
+The direct light is not Mitsuba's where it can be had exactly: Mitsuba has no
+line source, and the export's tube (a cylinder of radius 1e-3 of the scene)
+is not a line where a receiving plane passes near it (`quadrature`).  A
+reference with a direct part (`with_direct`; ``bench references --direct``
+adds one to the stored references) is Mitsuba's total, less Mitsuba's run of
+the same room at reflectance 0 (its own seeds), plus the direct light of
+`quadrature.direct_by_quadrature`, which is written for the references alone;
+its standard error adds the two runs' in quadrature.
 """
 
 from __future__ import annotations
@@ -46,9 +55,11 @@ from ..export import export_mitsuba
 from ..scene import Scene
 from ..sensors import scene_targets
 from .measure import llvm_env, mitsuba_image_variant, spawn
+from .quadrature import QUADRATURE_SAMPLES, direct_by_quadrature, supports_quadrature
 
 __all__ = ["REFERENCE_ROOMS", "SPP_PER_SEED", "SEEDS", "Reference", "reference_scene", "scene_hash", "reference_path",
-           "load_reference", "make_reference", "extend_reference", "write_reference", "relative_stderr", "summary_row", "suite_references"]
+           "load_reference", "make_reference", "extend_reference", "with_direct", "write_reference", "relative_stderr", "summary_row",
+           "suite_references"]
 
 #: the rooms without a closed form that get a stored reference
 REFERENCE_ROOMS = ("office-night", "office-day", "open-plan", "office-uplit", "computer-room", "computer-room-day", "closed-room")
@@ -56,6 +67,11 @@ REFERENCE_ROOMS = ("office-night", "office-day", "open-plan", "office-uplit", "c
 SPP_PER_SEED = 2**18
 #: seeds per reference by default: 16 x 2^18 = 2^22 paths per point
 SEEDS = 16
+#: the run at reflectance 0 of a direct part: its seeds (numbered from DIRECT_FIRST_SEED, apart from the
+#: total's) and paths per point per seed; direct light alone converges fast
+DIRECT_SEEDS = 4
+DIRECT_SPP = 2**20
+DIRECT_FIRST_SEED = 10001
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,15 +89,27 @@ class Reference:
     dropped: tuple[str, ...] = ()
     seconds: float | None = None
     made: str | None = None
+    #: the direct part (see the module docstring): Mitsuba at reflectance 0 (seeds x points, `direct_spp`
+    #: paths per point each) and the quadrature's direct light (points); None: Mitsuba's total alone
+    direct_per_seed: Float[NDArray, "S0 T"] | None = None
+    direct_exact: Float[NDArray, " T"] | None = None
+    direct_spp: int = 0
 
     @property
     def mean(self) -> Float[NDArray, " T"]:
-        return np.mean(self.per_seed, axis=0)
+        total = np.mean(self.per_seed, axis=0)
+        if self.direct_exact is None:
+            return total
+        return total - np.mean(self.direct_per_seed, axis=0) + self.direct_exact
 
     @property
     def stderr(self) -> Float[NDArray, " T"]:
-        """Standard error of the mean over seeds (lux)."""
-        return np.std(self.per_seed, axis=0, ddof=1) / np.sqrt(len(self.seeds))
+        """Standard error of the mean over seeds (lux), the direct part's run added in quadrature."""
+        se = np.std(self.per_seed, axis=0, ddof=1) / np.sqrt(len(self.seeds))
+        if self.direct_per_seed is None:
+            return se
+        d = self.direct_per_seed
+        return np.hypot(se, np.std(d, axis=0, ddof=1) / np.sqrt(len(d)))
 
     @property
     def paths_per_point(self) -> int:
@@ -91,15 +119,26 @@ class Reference:
         return {"room": self.room, "scene_hash": self.scene_hash, "mitsuba": self.mitsuba, "variant": self.variant,
                 "spp_per_seed": self.spp_per_seed, "seeds": list(self.seeds), "paths_per_point": self.paths_per_point,
                 "dropped": list(self.dropped), "seconds": self.seconds, "made": self.made, "names": list(self.names),
-                "mean": self.mean.tolist(), "stderr": self.stderr.tolist(), "per_seed": np.asarray(self.per_seed).tolist()}
+                "mean": self.mean.tolist(), "stderr": self.stderr.tolist(), "per_seed": np.asarray(self.per_seed).tolist(),
+                **({} if self.direct_exact is None else {
+                    "direct_spp": self.direct_spp, "direct_per_seed": np.asarray(self.direct_per_seed).tolist(),
+                    "direct_exact": np.asarray(self.direct_exact).tolist()})}
 
     @classmethod
     def from_json(cls, d: dict) -> "Reference":
         per_seed = np.asarray(d["per_seed"], dtype=np.float64)
         if per_seed.shape != (len(d["seeds"]), len(d["names"])) or not np.all(np.isfinite(per_seed)):
             raise UsageError(f"reference {d.get('room')}: per_seed is not seeds x points of finite numbers")
+        direct, exact = None, None
+        if "direct_exact" in d:
+            direct = np.asarray(d["direct_per_seed"], dtype=np.float64)
+            exact = np.asarray(d["direct_exact"], dtype=np.float64)
+            if (direct.ndim != 2 or len(direct) < 2 or direct.shape[1] != len(d["names"]) or exact.shape != (len(d["names"]),)
+                    or not (np.all(np.isfinite(direct)) and np.all(np.isfinite(exact)))):
+                raise UsageError(f"reference {d.get('room')}: its direct part is not seeds x points and points of finite numbers")
         return cls(d["room"], tuple(d["names"]), per_seed, tuple(int(s) for s in d["seeds"]), int(d["spp_per_seed"]),
-                   d["scene_hash"], d["mitsuba"], d["variant"], tuple(d.get("dropped", ())), d.get("seconds"), d.get("made"))
+                   d["scene_hash"], d["mitsuba"], d["variant"], tuple(d.get("dropped", ())), d.get("seconds"), d.get("made"),
+                   direct, exact, int(d.get("direct_spp", 0)))
 
 
 def reference_scene(name: str) -> tuple[Scene, tuple[str, ...]]:
@@ -143,22 +182,49 @@ def load_reference(name: str, *, check: bool = True, path: str | None = None) ->
     return ref
 
 
+def _mitsuba_runs(scene: Scene, folder: str, seeds: list[int], spp: int, timeout: float) -> dict:
+    xml = os.path.join(folder, "scene.xml")
+    export_mitsuba(scene, xml)
+    return spawn("mitsuba_seeds", {"xml": xml, "spp": int(spp), "seeds": seeds, "variant": mitsuba_image_variant()}, timeout=timeout,
+                 env=llvm_env())
+
+
 def make_reference(name: str, folder: str, *, seeds: int = SEEDS, spp: int = SPP_PER_SEED, first_seed: int = 1,
-                   timeout: float = 7200.0) -> Reference:
+                   timeout: float = 7200.0, direct: bool = True) -> Reference:
     """Path-trace room `name` with `seeds` independent seeds of `spp` paths per point, in a fresh process.
 
     Seeds start at 1: seed 0 is the one the peers suite's Mitsuba rows run
     with, which must be independent of the reference they are scored against.
+    direct: add the direct part (`with_direct`) where the room's sources allow it.
     """
     scene, dropped = reference_scene(name)
-    xml = os.path.join(folder, "scene.xml")
-    export_mitsuba(scene, xml)
-    variant = mitsuba_image_variant()
     chosen = list(range(first_seed, first_seed + int(seeds)))
-    res = spawn("mitsuba_seeds", {"xml": xml, "spp": int(spp), "seeds": chosen, "variant": variant}, timeout=timeout, env=llvm_env())
-    return Reference(name, tuple(scene_targets(scene).names), np.asarray(res["per_seed"], dtype=np.float64), tuple(chosen), int(spp),
-                     scene_hash(scene), res["mitsuba"], variant, dropped, float(sum(res["times"])),
-                     datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"))
+    res = _mitsuba_runs(scene, folder, chosen, spp, timeout)
+    ref = Reference(name, tuple(scene_targets(scene).names), np.asarray(res["per_seed"], dtype=np.float64), tuple(chosen), int(spp),
+                    scene_hash(scene), res["mitsuba"], mitsuba_image_variant(), dropped, float(sum(res["times"])),
+                    datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"))
+    return with_direct(ref, folder, timeout=timeout) if direct and supports_quadrature(scene) else ref
+
+
+def with_direct(ref: Reference, folder: str, *, seeds: int = DIRECT_SEEDS, spp: int = DIRECT_SPP,
+                samples: int = QUADRATURE_SAMPLES, timeout: float = 7200.0) -> Reference:
+    """`ref` with its direct part made again: Mitsuba's room at reflectance 0, and the quadrature's direct light.
+
+    Refused (`UsageError`) where the room has changed since `ref` was made, or has a source the
+    quadrature does not integrate.
+    """
+    scene, _ = reference_scene(ref.room)
+    if scene_hash(scene) != ref.scene_hash:
+        raise UsageError(f"the stored reference for '{ref.room}' is stale: regenerate it before adding a direct part")
+    if not supports_quadrature(scene):
+        raise UsageError(f"reference {ref.room}: its sources are not all point, linear or area ones: no direct part")
+    dark = scene.with_reflectances({m: 0.0 for m in scene.materials})
+    targets = scene_targets(dark)
+    res = _mitsuba_runs(dark, folder, list(range(DIRECT_FIRST_SEED, DIRECT_FIRST_SEED + int(seeds))), spp, timeout)
+    exact = direct_by_quadrature(dark, targets.points, targets.normals, samples)
+    base = ref.seconds or 0.0
+    return dataclasses.replace(ref, direct_per_seed=np.asarray(res["per_seed"], dtype=np.float64), direct_exact=exact,
+                               direct_spp=int(spp), seconds=base + float(sum(res["times"])))
 
 
 def extend_reference(old: Reference, folder: str, seeds: int) -> Reference:
@@ -166,11 +232,12 @@ def extend_reference(old: Reference, folder: str, seeds: int) -> Reference:
     more = int(seeds) - len(old.seeds)
     if more <= 0:
         return old
-    new = make_reference(old.room, folder, seeds=more, spp=old.spp_per_seed, first_seed=max(old.seeds) + 1)
+    new = make_reference(old.room, folder, seeds=more, spp=old.spp_per_seed, first_seed=max(old.seeds) + 1, direct=False)
     if (new.scene_hash, new.names, new.mitsuba, new.variant) != (old.scene_hash, old.names, old.mitsuba, old.variant):
         raise UsageError(f"reference {old.room}: cannot extend it, its scene or Mitsuba has changed since; regenerate it")
-    return dataclasses.replace(new, per_seed=np.vstack([old.per_seed, new.per_seed]), seeds=old.seeds + new.seeds,
-                               seconds=(old.seconds or 0.0) + (new.seconds or 0.0))
+    # the direct part, if any, is the old one's: the same scene
+    return dataclasses.replace(old, per_seed=np.vstack([old.per_seed, new.per_seed]), seeds=old.seeds + new.seeds,
+                               seconds=(old.seconds or 0.0) + (new.seconds or 0.0), made=new.made)
 
 
 def write_reference(ref: Reference, path: str | None = None) -> str:
@@ -195,6 +262,7 @@ def summary_row(ref: Reference, stale: bool | None = None) -> dict:
     rel = relative_stderr(ref)
     return {"room": ref.room, "points": len(ref.names), "seeds": len(ref.seeds), "paths/point": ref.paths_per_point,
             "median stderr %": 100.0 * float(np.median(rel)), "max stderr %": 100.0 * float(np.max(rel)),
+            "direct light": "Mitsuba" if ref.direct_exact is None else "quadrature",
             "Mitsuba": f"{ref.mitsuba} {ref.variant}", "seconds": ref.seconds, "stale": stale}
 
 
@@ -202,18 +270,21 @@ def suite_references(bench) -> None:
     """Check the stored references, or with ``--regenerate`` make them again; print their table.
 
     bench.options: ``rooms`` (default `REFERENCE_ROOMS`), ``regenerate``, ``extend`` (more seeds for a
-    stored reference, up to ``seeds`` in all), ``seeds``, ``spp``.
+    stored reference, up to ``seeds`` in all), ``direct`` (make a stored reference's direct part
+    again, `with_direct`), ``seeds``, ``spp``.
     """
     opts = bench.options
     rows = []
     for name in opts.get("rooms") or REFERENCE_ROOMS:
         if name not in REFERENCE_ROOMS:
             raise UsageError(f"--room: no reference room '{name}' (available: {', '.join(REFERENCE_ROOMS)})")
-        if opts.get("regenerate") or opts.get("extend"):
+        if opts.get("regenerate") or opts.get("extend") or opts.get("direct"):
             if not bench.peers.get("mitsuba"):
-                raise UsageError("bench references --regenerate needs Mitsuba 3 (pip install mitsuba)")
+                raise UsageError("bench references --regenerate, --extend and --direct need Mitsuba 3 (pip install mitsuba)")
             folder = bench.folder("references", name)
-            if opts.get("extend"):
+            if opts.get("direct"):
+                ref = with_direct(load_reference(name, check=False), folder)
+            elif opts.get("extend"):
                 ref = extend_reference(load_reference(name), folder, opts.get("seeds") or SEEDS)
             else:
                 ref = make_reference(name, folder, seeds=opts.get("seeds") or SEEDS, spp=opts.get("spp") or SPP_PER_SEED)
