@@ -203,3 +203,14 @@ def _exact_direct(scene):
     from nishita_jax.sensors import target_light
 
     return np.asarray(target_light(scene, read=True).direct.total)
+
+
+def test_a_long_direct_run_is_stored_in_batches_of_seeds():
+    from nishita_jax.bench.references import _batched
+
+    runs = np.random.default_rng(3).random((128, 5))
+    rows, per_row = _batched(runs)
+    assert rows.shape == (16, 5) and per_row == 8
+    assert np.allclose(rows.mean(0), runs.mean(0), rtol=1e-14)
+    odd, one = _batched(runs[:30])
+    assert odd.shape == (30, 5) and one == 1

@@ -55,14 +55,16 @@ def _clear(p: Float[NDArray, " 3"], q: Float[NDArray, "m 3"], planes: list[Float
     return clear
 
 
-def _point(light: PointLight, p: Float[NDArray, " 3"], n: Float[NDArray, " 3"], planes, rng, samples: int) -> float:
+def _point(light: PointLight, p: Float[NDArray, " 3"], n: Float[NDArray, " 3"], planes: list[Float[NDArray, "k 4"]],
+           rng: np.random.Generator, samples: int) -> float:
     q = light.position[None, :]
     dv = q - p
     r = np.linalg.norm(dv, axis=1)
     return float(np.sum(light.intensity * np.maximum(dv @ n, 0.0) / r**3 * _clear(p, q, planes)))
 
 
-def _tube(light: LinearLight, p: Float[NDArray, " 3"], n: Float[NDArray, " 3"], planes, rng, samples: int) -> float:
+def _tube(light: LinearLight, p: Float[NDArray, " 3"], n: Float[NDArray, " 3"], planes: list[Float[NDArray, "k 4"]],
+          rng: np.random.Generator, samples: int) -> float:
     length = float(np.linalg.norm(light.end - light.start))
     axis = (light.end - light.start) / length
     u = (np.arange(samples) + rng.random(samples)) / samples
@@ -73,7 +75,8 @@ def _tube(light: LinearLight, p: Float[NDArray, " 3"], n: Float[NDArray, " 3"], 
     return float(np.mean(light.intensity * sin_psi * np.maximum(dv @ n, 0.0) / r**3 * _clear(p, q, planes)) * length)
 
 
-def _panel(light: AreaLight, p: Float[NDArray, " 3"], n: Float[NDArray, " 3"], planes, rng, samples: int) -> float:
+def _panel(light: AreaLight, p: Float[NDArray, " 3"], n: Float[NDArray, " 3"], planes: list[Float[NDArray, "k 4"]],
+           rng: np.random.Generator, samples: int) -> float:
     v, ns = light.vertices, light.normal
     side = max(1, int(np.sqrt(samples)))
     cells = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)
@@ -98,11 +101,16 @@ def direct_by_quadrature(scene: Scene, points: Float[NDArray, "T 3"], normals: F
         kinds = sorted({type(light).__name__ for light in scene.lights})
         raise ValueError(f"direct_by_quadrature: point, linear and area sources only, this scene has {', '.join(kinds)}")
     rng = np.random.default_rng(seed)
-    planes = [s.polyhedron.planes for s in scene.solids]
+    solids = [s.polyhedron for s in scene.solids]
+    boxes = np.array([np.asarray(s.bounds) for s in solids]).reshape(-1, 2, 3)
     parts = {PointLight: _point, LinearLight: _tube, AreaLight: _panel}
     out = np.zeros(len(points))
     for t, (p, n) in enumerate(zip(np.asarray(points, dtype=np.float64), np.asarray(normals, dtype=np.float64))):
         for light in scene.lights:
             kind = next(k for k in parts if isinstance(light, k))
-            out[t] += parts[kind](light, p, n, planes, rng, samples)
+            # only the solids whose box meets the box of the point and the source can cut a segment between them
+            ends = np.asarray(light.bounds())
+            lo, hi = np.minimum(ends[0], p), np.maximum(ends[1], p)
+            near = np.all((boxes[:, 0] <= hi) & (boxes[:, 1] >= lo), axis=1)
+            out[t] += parts[kind](light, p, n, [solids[i].planes for i in np.flatnonzero(near)], rng, samples)
     return out

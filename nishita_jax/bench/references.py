@@ -68,9 +68,12 @@ SPP_PER_SEED = 2**18
 #: seeds per reference by default: 16 x 2^18 = 2^22 paths per point
 SEEDS = 16
 #: the run at reflectance 0 of a direct part: its seeds (numbered from DIRECT_FIRST_SEED, apart from the
-#: total's) and paths per point per seed; direct light alone converges fast
-DIRECT_SEEDS = 4
-DIRECT_SPP = 2**20
+#: total's) and paths per point per seed; direct light alone converges fast, and a pixel's float32 sum
+#: drifts with its samples (the closed room's point source read 0.4 % off the exact light at 2^20)
+DIRECT_SEEDS = 128
+DIRECT_SPP = 2**16
+#: the direct run is stored as this many rows, each the mean of DIRECT_SEEDS / DIRECT_ROWS seeds
+DIRECT_ROWS = 16
 DIRECT_FIRST_SEED = 10001
 
 
@@ -89,8 +92,9 @@ class Reference:
     dropped: tuple[str, ...] = ()
     seconds: float | None = None
     made: str | None = None
-    #: the direct part (see the module docstring): Mitsuba at reflectance 0 (seeds x points, `direct_spp`
-    #: paths per point each) and the quadrature's direct light (points); None: Mitsuba's total alone
+    #: the direct part (see the module docstring): Mitsuba at reflectance 0 (rows x points, each row
+    #: `direct_spp` paths per point: a batch of seeds) and the quadrature's direct light (points); None:
+    #: Mitsuba's total alone
     direct_per_seed: Float[NDArray, "S0 T"] | None = None
     direct_exact: Float[NDArray, " T"] | None = None
     direct_spp: int = 0
@@ -135,7 +139,7 @@ class Reference:
             exact = np.asarray(d["direct_exact"], dtype=np.float64)
             if (direct.ndim != 2 or len(direct) < 2 or direct.shape[1] != len(d["names"]) or exact.shape != (len(d["names"]),)
                     or not (np.all(np.isfinite(direct)) and np.all(np.isfinite(exact)))):
-                raise UsageError(f"reference {d.get('room')}: its direct part is not seeds x points and points of finite numbers")
+                raise UsageError(f"reference {d.get('room')}: its direct part is not (2+ rows) x points and points of finite numbers")
         return cls(d["room"], tuple(d["names"]), per_seed, tuple(int(s) for s in d["seeds"]), int(d["spp_per_seed"]),
                    d["scene_hash"], d["mitsuba"], d["variant"], tuple(d.get("dropped", ())), d.get("seconds"), d.get("made"),
                    direct, exact, int(d.get("direct_spp", 0)))
@@ -183,6 +187,7 @@ def load_reference(name: str, *, check: bool = True, path: str | None = None) ->
 
 
 def _mitsuba_runs(scene: Scene, folder: str, seeds: list[int], spp: int, timeout: float) -> dict:
+    """Mitsuba on `scene`'s export in `folder`, one run of `spp` paths per point per seed, in a fresh process."""
     xml = os.path.join(folder, "scene.xml")
     export_mitsuba(scene, xml)
     return spawn("mitsuba_seeds", {"xml": xml, "spp": int(spp), "seeds": seeds, "variant": mitsuba_image_variant()}, timeout=timeout,
@@ -207,11 +212,13 @@ def make_reference(name: str, folder: str, *, seeds: int = SEEDS, spp: int = SPP
 
 
 def with_direct(ref: Reference, folder: str, *, seeds: int = DIRECT_SEEDS, spp: int = DIRECT_SPP,
-                samples: int = QUADRATURE_SAMPLES, timeout: float = 7200.0) -> Reference:
+                samples: int = QUADRATURE_SAMPLES, timeout: float = 7200.0, keep_quadrature: bool = False) -> Reference:
     """`ref` with its direct part made again: Mitsuba's room at reflectance 0, and the quadrature's direct light.
 
-    Refused (`UsageError`) where the room has changed since `ref` was made, or has a source the
-    quadrature does not integrate.
+    The direct run takes 2^23 paths per point by default, at least twice the total's, so that it adds
+    little to the reference's noise.  keep_quadrature: reuse `ref`'s quadrature where it has one (the
+    same scene: the hash is checked).  Refused (`UsageError`) where the room has changed since `ref`
+    was made, or has a source the quadrature does not integrate.
     """
     scene, _ = reference_scene(ref.room)
     if scene_hash(scene) != ref.scene_hash:
@@ -221,10 +228,21 @@ def with_direct(ref: Reference, folder: str, *, seeds: int = DIRECT_SEEDS, spp: 
     dark = scene.with_reflectances({m: 0.0 for m in scene.materials})
     targets = scene_targets(dark)
     res = _mitsuba_runs(dark, folder, list(range(DIRECT_FIRST_SEED, DIRECT_FIRST_SEED + int(seeds))), spp, timeout)
-    exact = direct_by_quadrature(dark, targets.points, targets.normals, samples)
+    if keep_quadrature and ref.direct_exact is not None:
+        exact = ref.direct_exact
+    else:
+        exact = direct_by_quadrature(dark, targets.points, targets.normals, samples)
     base = ref.seconds or 0.0
-    return dataclasses.replace(ref, direct_per_seed=np.asarray(res["per_seed"], dtype=np.float64), direct_exact=exact,
-                               direct_spp=int(spp), seconds=base + float(sum(res["times"])))
+    runs, per_row = _batched(np.asarray(res["per_seed"], dtype=np.float64))
+    return dataclasses.replace(ref, direct_per_seed=runs, direct_exact=exact, direct_spp=int(spp) * per_row,
+                               seconds=base + float(sum(res["times"])))
+
+
+def _batched(runs: Float[NDArray, "S T"], rows: int = DIRECT_ROWS) -> tuple[Float[NDArray, "R T"], int]:
+    """`runs` as at most `rows` rows, each the mean of as many consecutive seeds (and how many): the same
+    mean, a standard error from the rows' spread, and a stored file of 16 rows, not 128."""
+    per_row = max(1, len(runs) // rows) if len(runs) % rows == 0 else 1
+    return runs.reshape(len(runs) // per_row, per_row, -1).mean(axis=1), per_row
 
 
 def extend_reference(old: Reference, folder: str, seeds: int) -> Reference:
