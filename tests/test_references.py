@@ -135,6 +135,11 @@ def test_a_fresh_short_run_agrees_with_the_stored_reference(tmp_path):
     assert np.all(np.abs(d_mean - direct.direct_exact) <= 3e-4 * direct.direct_exact + 4.0 * se)
     again = load_reference("closed-room", path=write_reference(direct, str(tmp_path / "d.json")), check=False)
     assert np.array_equal(again.direct_exact, direct.direct_exact) and np.array_equal(again.mean, direct.mean)
+    assert again.direct_seconds == direct.direct_seconds > 0
+    # a direct part made again replaces the first one's time, and reuses its quadrature
+    redone = with_direct(direct, str(tmp_path), seeds=2, spp=256, keep_quadrature=True)
+    assert redone.seconds == pytest.approx(more.seconds + redone.direct_seconds, rel=1e-12)
+    assert np.array_equal(redone.direct_exact, direct.direct_exact) and redone.direct_per_seed.shape[0] == 2
     longer = extend_reference(direct, str(tmp_path), 7)
     assert np.array_equal(longer.direct_exact, direct.direct_exact) and len(longer.seeds) == 7
 

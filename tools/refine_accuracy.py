@@ -1,6 +1,6 @@
 """One room with a stored reference, uniform and refined, scored against the reference.
 
-    .venv/bin/python tools/refine_accuracy.py ROOM [--width W] [--uniform] [--least L] [--budget B] [--sensors-only]
+    .venv/bin/python tools/refine_accuracy.py ROOM [--width W] [--uniform] [--least L] [--budget B] [--sensors-only] [--worst N]
 
 Prints the mesh points, the pairs (n^2) and the RMS and worst relative error
 of the totals (the bench's `relative_errors`: dark points floored at 1e-3 of
@@ -9,7 +9,8 @@ a converged Mitsuba 3 run: nishita-jax never votes in its own reference.
 `--uniform` scores the uniform mesh (``[mesh] refine = false``) instead;
 `--least` and `--budget` replace those of `refine.REFINEMENT` (the README's
 "Accuracy" table is this tool's output at the defaults); `--sensors-only`
-drops the room's grids, so that the importance is the sensors' alone.  In float64, as
+drops the room's grids, so that the importance is the sensors' alone; `--worst N`
+lists the N worst points, each with the reference's standard error there.  In float64, as
 the bench's accuracy suite.
 """
 
@@ -36,6 +37,7 @@ def main() -> None:
     ap.add_argument("--least", type=int, default=pipeline.REFINEMENT.least)
     ap.add_argument("--budget", type=float, default=pipeline.REFINEMENT.budget)
     ap.add_argument("--sensors-only", action="store_true")
+    ap.add_argument("--worst", type=int, default=0, help="list this many of the worst points")
     args = ap.parse_args()
     enable_float64()  # as the bench's accuracy suite
     ref = load_reference(args.room)
@@ -49,13 +51,15 @@ def main() -> None:
     result = solve_scene(scene)
     seconds = time.perf_counter() - t0
     names = list(result.prepared.targets.names)
-    mean, _ = reference_values(ref, names)
+    mean, stderr = reference_values(ref, names)
     rel = relative_errors(np.asarray(result.target_total), mean)
     worst = int(np.argmax(np.abs(rel)))
     n = result.prepared.mesh.n
     mode = "uniform" if args.uniform else f"refine least={args.least} budget={args.budget}"
     print(f"{args.room} ({mode}, {len(names)} targets): {n} mesh points, {n * n:.3g} pairs, {seconds:.1f} s; "
           f"RMS {100 * np.sqrt(np.mean(rel ** 2)):.3f} %, worst {100 * rel[worst]:+.2f} % at {names[worst]}")
+    for i in np.argsort(-np.abs(rel))[: args.worst]:
+        print(f"  {100 * rel[i]:+6.2f} %  (reference stderr {100 * stderr[i] / abs(mean[i]):.2f} %)  {names[i]}")
 
 
 if __name__ == "__main__":

@@ -98,6 +98,8 @@ class Reference:
     direct_per_seed: Float[NDArray, "S0 T"] | None = None
     direct_exact: Float[NDArray, " T"] | None = None
     direct_spp: int = 0
+    #: of `seconds`, the direct part's run: a new direct part replaces it, not adds to it
+    direct_seconds: float | None = None
 
     @property
     def mean(self) -> Float[NDArray, " T"]:
@@ -125,7 +127,7 @@ class Reference:
                 "dropped": list(self.dropped), "seconds": self.seconds, "made": self.made, "names": list(self.names),
                 "mean": self.mean.tolist(), "stderr": self.stderr.tolist(), "per_seed": np.asarray(self.per_seed).tolist(),
                 **({} if self.direct_exact is None else {
-                    "direct_spp": self.direct_spp, "direct_per_seed": np.asarray(self.direct_per_seed).tolist(),
+                    "direct_spp": self.direct_spp, "direct_seconds": self.direct_seconds, "direct_per_seed": np.asarray(self.direct_per_seed).tolist(),
                     "direct_exact": np.asarray(self.direct_exact).tolist()})}
 
     @classmethod
@@ -142,7 +144,7 @@ class Reference:
                 raise UsageError(f"reference {d.get('room')}: its direct part is not (2+ rows) x points and points of finite numbers")
         return cls(d["room"], tuple(d["names"]), per_seed, tuple(int(s) for s in d["seeds"]), int(d["spp_per_seed"]),
                    d["scene_hash"], d["mitsuba"], d["variant"], tuple(d.get("dropped", ())), d.get("seconds"), d.get("made"),
-                   direct, exact, int(d.get("direct_spp", 0)))
+                   direct, exact, int(d.get("direct_spp", 0)), d.get("direct_seconds"))
 
 
 def reference_scene(name: str) -> tuple[Scene, tuple[str, ...]]:
@@ -232,10 +234,11 @@ def with_direct(ref: Reference, folder: str, *, seeds: int = DIRECT_SEEDS, spp: 
         exact = ref.direct_exact
     else:
         exact = direct_by_quadrature(dark, targets.points, targets.normals, samples)
-    base = ref.seconds or 0.0
+    base = (ref.seconds or 0.0) - (ref.direct_seconds or 0.0)
+    spent = float(sum(res["times"]))
     runs, per_row = _batched(np.asarray(res["per_seed"], dtype=np.float64))
     return dataclasses.replace(ref, direct_per_seed=runs, direct_exact=exact, direct_spp=int(spp) * per_row,
-                               seconds=base + float(sum(res["times"])))
+                               seconds=base + spent, direct_seconds=spent)
 
 
 def _batched(runs: Float[NDArray, "S T"], rows: int = DIRECT_ROWS) -> tuple[Float[NDArray, "R T"], int]:
