@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
+import time
 
 import numpy as np
 import pytest
@@ -24,7 +26,9 @@ from nishita_jax.bench.references import (
     with_direct,
     write_reference,
 )
+from nishita_jax.bench.measure import mitsuba_image_variant
 from nishita_jax.bench.quadrature import direct_by_quadrature
+from nishita_jax.bench.references import _mitsuba_version
 from nishita_jax.errors import ArgumentError, UsageError
 from nishita_jax.examples.builders import closed_room_scene
 from nishita_jax.scenefile import loads_scene
@@ -136,12 +140,29 @@ def test_a_fresh_short_run_agrees_with_the_stored_reference(tmp_path):
     again = load_reference("closed-room", path=write_reference(direct, str(tmp_path / "d.json")), check=False)
     assert np.array_equal(again.direct_exact, direct.direct_exact) and np.array_equal(again.mean, direct.mean)
     assert again.direct_seconds == direct.direct_seconds > 0
+    assert again.direct_variant == direct.direct_variant == mitsuba_image_variant()
     # a direct part made again replaces the first one's time, and reuses its quadrature
     redone = with_direct(direct, str(tmp_path), seeds=2, spp=256, keep_quadrature=True)
     assert redone.seconds == pytest.approx(more.seconds + redone.direct_seconds, rel=1e-12)
     assert np.array_equal(redone.direct_exact, direct.direct_exact) and redone.direct_per_seed.shape[0] == 2
     longer = extend_reference(direct, str(tmp_path), 7)
     assert np.array_equal(longer.direct_exact, direct.direct_exact) and len(longer.seeds) == 7
+
+
+def test_an_extension_by_another_mitsuba_is_refused_before_it_runs(tmp_path):
+    """Regression: the check came after the run (25 minutes of the computer room's seeds), on a
+    machine whose Dr.Jit found no libLLVM and ran scalar_rgb beside a reference made in llvm_ad_rgb."""
+    pytest.importorskip("mitsuba")
+    stored = load_reference("closed-room")
+    other = dataclasses.replace(stored, variant="no_such_variant")
+    started = time.perf_counter()
+    with pytest.raises(UsageError, match="cannot be pooled"):
+        extend_reference(other, str(tmp_path), len(stored.seeds) + 1)
+    assert time.perf_counter() - started < 5.0 and not os.listdir(tmp_path)
+    moved = dataclasses.replace(stored, scene_hash="0" * len(stored.scene_hash), mitsuba=_mitsuba_version(),
+                                variant=mitsuba_image_variant())
+    with pytest.raises(UsageError, match="scene has changed"):
+        extend_reference(moved, str(tmp_path), len(stored.seeds) + 1)
 
 
 def test_a_broken_direct_part_is_refused(tmp_path):

@@ -39,6 +39,7 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import hashlib
+import importlib.metadata
 import json
 import os
 import tempfile
@@ -100,6 +101,9 @@ class Reference:
     direct_spp: int = 0
     #: of `seconds`, the direct part's run: a new direct part replaces it, not adds to it
     direct_seconds: float | None = None
+    #: the Mitsuba variant of the direct part's run (None: not recorded; the run is apart from the
+    #: total's, so it need not be the total's)
+    direct_variant: str | None = None
 
     @property
     def mean(self) -> Float[NDArray, " T"]:
@@ -127,7 +131,7 @@ class Reference:
                 "dropped": list(self.dropped), "seconds": self.seconds, "made": self.made, "names": list(self.names),
                 "mean": self.mean.tolist(), "stderr": self.stderr.tolist(), "per_seed": np.asarray(self.per_seed).tolist(),
                 **({} if self.direct_exact is None else {
-                    "direct_spp": self.direct_spp, "direct_seconds": self.direct_seconds, "direct_per_seed": np.asarray(self.direct_per_seed).tolist(),
+                    "direct_spp": self.direct_spp, "direct_seconds": self.direct_seconds, "direct_variant": self.direct_variant, "direct_per_seed": np.asarray(self.direct_per_seed).tolist(),
                     "direct_exact": np.asarray(self.direct_exact).tolist()})}
 
     @classmethod
@@ -144,7 +148,8 @@ class Reference:
                 raise UsageError(f"reference {d.get('room')}: its direct part is not (2+ rows) x points and points of finite numbers")
         return cls(d["room"], tuple(d["names"]), per_seed, tuple(int(s) for s in d["seeds"]), int(d["spp_per_seed"]),
                    d["scene_hash"], d["mitsuba"], d["variant"], tuple(d.get("dropped", ())), d.get("seconds"), d.get("made"),
-                   direct, exact, int(d.get("direct_spp", 0)), d.get("direct_seconds"))
+                   direct, exact, int(d.get("direct_spp", 0)), d.get("direct_seconds"),
+                   d.get("direct_variant"))
 
 
 def reference_scene(name: str) -> tuple[Scene, tuple[str, ...]]:
@@ -238,7 +243,7 @@ def with_direct(ref: Reference, folder: str, *, seeds: int = DIRECT_SEEDS, spp: 
     spent = float(sum(res["times"]))
     runs, per_row = _batched(np.asarray(res["per_seed"], dtype=np.float64))
     return dataclasses.replace(ref, direct_per_seed=runs, direct_exact=exact, direct_spp=int(spp) * per_row,
-                               seconds=base + spent, direct_seconds=spent)
+                               seconds=base + spent, direct_seconds=spent, direct_variant=mitsuba_image_variant())
 
 
 def _batched(runs: Float[NDArray, "S T"], rows: int = DIRECT_ROWS) -> tuple[Float[NDArray, "R T"], int]:
@@ -253,12 +258,27 @@ def extend_reference(old: Reference, folder: str, seeds: int) -> Reference:
     more = int(seeds) - len(old.seeds)
     if more <= 0:
         return old
+    # refused before the run, not after it: pooling seeds needs the same scene and the same Mitsuba
+    here = (_mitsuba_version(), mitsuba_image_variant())
+    if here != (old.mitsuba, old.variant):
+        raise UsageError(f"reference {old.room}: made with Mitsuba {old.mitsuba} {old.variant}, this machine runs "
+                         f"{here[0]} {here[1]}: its seeds cannot be pooled with new ones; regenerate it")
+    if scene_hash(reference_scene(old.room)[0]) != old.scene_hash:
+        raise UsageError(f"reference {old.room}: its scene has changed since it was made; regenerate it")
     new = make_reference(old.room, folder, seeds=more, spp=old.spp_per_seed, first_seed=max(old.seeds) + 1, direct=False)
     if (new.scene_hash, new.names, new.mitsuba, new.variant) != (old.scene_hash, old.names, old.mitsuba, old.variant):
         raise UsageError(f"reference {old.room}: cannot extend it, its scene or Mitsuba has changed since; regenerate it")
     # the direct part, if any, is the old one's: the same scene
     return dataclasses.replace(old, per_seed=np.vstack([old.per_seed, new.per_seed]), seeds=old.seeds + new.seeds,
                                seconds=(old.seconds or 0.0) + (new.seconds or 0.0), made=new.made)
+
+
+def _mitsuba_version() -> str:
+    """The installed Mitsuba's version, without importing it (`UsageError` where it is not installed)."""
+    try:
+        return importlib.metadata.version("mitsuba")
+    except importlib.metadata.PackageNotFoundError:
+        raise UsageError("references: Mitsuba 3 is not installed (pip install mitsuba)") from None
 
 
 def write_reference(ref: Reference, path: str | None = None) -> str:
